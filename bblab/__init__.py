@@ -1,0 +1,1 @@
+"""bblab: the ball-and-beam control lab."""
