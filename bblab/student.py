@@ -28,12 +28,12 @@ from pathlib import Path
 import nbformat
 
 __all__ = [
-    "SOLUTION_TAG",
     "GRADED_TAG",
-    "STUB_HEADER",
     "MARKDOWN_STUB",
-    "has_tag",
+    "SOLUTION_TAG",
+    "STUB_HEADER",
     "find_notebooks",
+    "has_tag",
     "solution_stub",
     "student_notebook",
     "student_version",
@@ -46,8 +46,7 @@ GRADED_TAG = "graded"
 """Cell tag of a check cell whose output is graded."""
 
 STUB_HEADER = (
-    "# EXERCISE: write your solution here; "
-    "the check cell below tells you whether it is right."
+    "# EXERCISE: write your solution here; the check cell below tells you whether it is right."
 )
 """First line of every code stub that replaces a ``solution`` cell."""
 
@@ -56,7 +55,7 @@ MARKDOWN_STUB = "**EXERCISE:** write your answer here."
 
 _KEEP = re.compile(r"\s*#\s*keep\s*$")
 _SIGNATURE = re.compile(r"^(async\s+def|def|class)\s+\w+.*:\s*(#.*)?$")
-_TODO = "raise NotImplementedError(\"write your solution here\")"
+_TODO = 'raise NotImplementedError("write your solution here")'
 
 
 def has_tag(cell, tag):
