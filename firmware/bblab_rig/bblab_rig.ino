@@ -1,0 +1,163 @@
+// bblab_rig.ino - reference sketch for the ball-and-beam rig (Arduino Uno + motor shield).
+//
+// Wire protocol: firmware/PROTOCOL.md (version 1). Pinout: pins.h. All rig logic (parser,
+// controller, safety, telemetry) is in rig_core.h, plain C++ that is also compiled and
+// tested on the host (tests/firmware/). This file only does the hardware: UART, ADC, the
+// PING timing, PWM, the 100 Hz schedule and the AVR watchdog.
+#include <avr/interrupt.h>
+#include <avr/io.h>
+#include <avr/wdt.h>
+
+#include "pins.h"
+#include "rig_core.h"
+
+static bbrig::Core core;
+
+// ---- PING))): one wire; a 5 µs trigger pulse, then an echo pulse 115 µs .. 18.5 ms wide.
+// Timed without blocking: Timer1 runs free at 0.5 µs per tick and the pin-change interrupt
+// stamps both edges. The echo of the trigger sent at step k is used at step k+1.
+enum PingState : uint8_t { kPingIdle, kPingWaitRise, kPingWaitFall, kPingDone };
+static volatile uint8_t ping_state = kPingIdle;
+static volatile uint16_t ping_rise_ticks;
+static volatile uint16_t ping_width_ticks;
+static volatile uint8_t* ping_in;    // PINx of the PING pin
+static volatile uint8_t* ping_ddr;   // DDRx
+static volatile uint8_t* ping_out;   // PORTx
+static uint8_t ping_mask;
+static volatile uint8_t* probe_out;
+static uint8_t probe_mask;
+
+#if BBLAB_PING_PORT == 'D'
+ISR(PCINT2_vect)
+#elif BBLAB_PING_PORT == 'B'
+ISR(PCINT0_vect)
+#else
+ISR(PCINT1_vect)
+#endif
+{
+  uint16_t t = TCNT1;
+  if (*ping_in & ping_mask) {
+    if (ping_state == kPingWaitRise) {
+      ping_rise_ticks = t;
+      ping_state = kPingWaitFall;
+    }
+  } else if (ping_state == kPingWaitFall) {
+    ping_width_ticks = (uint16_t)(t - ping_rise_ticks);
+    ping_state = kPingDone;
+  }
+}
+
+// The echo since the last trigger, µs (0 = none, or it has not ended yet).
+static uint16_t ping_take() {
+  uint8_t sreg = SREG;
+  cli();
+  uint8_t state = ping_state;
+  uint16_t ticks = ping_width_ticks;
+  ping_state = kPingIdle;
+  SREG = sreg;
+  if (state != kPingDone) return 0;
+  return (uint16_t)((ticks >> 1) + (ticks & 1u));   // 0.5 µs ticks -> µs, rounded
+}
+
+// Send a trigger pulse, unless an echo is still high (then this period has no echo).
+static void ping_trigger() {
+  if (*ping_in & ping_mask) return;
+  volatile uint8_t* msk = digitalPinToPCMSK(BBLAB_PIN_PING);
+  uint8_t sreg = SREG;
+  cli();
+  *msk &= (uint8_t)~ping_mask;      // our own pulse must not count as an echo
+  *ping_out |= ping_mask;
+  *ping_ddr |= ping_mask;           // drive high
+  delayMicroseconds(5);
+  *ping_out &= (uint8_t)~ping_mask;
+  *ping_ddr &= (uint8_t)~ping_mask; // release: input, no pull-up; the PING drives it now
+  PCIFR = _BV(digitalPinToPCICRbit(BBLAB_PIN_PING));
+  *msk |= ping_mask;
+  ping_state = kPingWaitRise;
+  SREG = sreg;
+}
+
+static void ping_setup() {
+  uint8_t port = digitalPinToPort(BBLAB_PIN_PING);
+  ping_in = portInputRegister(port);
+  ping_ddr = portModeRegister(port);
+  ping_out = portOutputRegister(port);
+  ping_mask = digitalPinToBitMask(BBLAB_PIN_PING);
+  pinMode(BBLAB_PIN_PING, INPUT);
+  TCCR1A = 0;                       // Timer1: normal mode, clk/8 = 0.5 µs per tick
+  TCCR1B = _BV(CS11);
+  TCCR1C = 0;
+  TIMSK1 = 0;
+  *digitalPinToPCMSK(BBLAB_PIN_PING) |= ping_mask;
+  PCICR |= _BV(digitalPinToPCICRbit(BBLAB_PIN_PING));
+}
+
+// ---- motor: PWM duty on PWM A, direction pin high for u < 0.
+static void motor_apply(uint8_t duty, bool reverse) {
+  digitalWrite(BBLAB_PIN_DIR, reverse ? HIGH : LOW);
+  analogWrite(BBLAB_PIN_PWM, duty);
+}
+
+static void motor_setup() {
+  pinMode(BBLAB_PIN_PWM, OUTPUT);
+  digitalWrite(BBLAB_PIN_PWM, LOW);
+  pinMode(BBLAB_PIN_DIR, OUTPUT);
+  digitalWrite(BBLAB_PIN_DIR, LOW);
+#if BBLAB_PIN_BRAKE >= 0
+  pinMode(BBLAB_PIN_BRAKE, OUTPUT);
+  digitalWrite(BBLAB_PIN_BRAKE, LOW);
+#endif
+}
+
+// ---- serial: replies are queued in the core and drained only as far as the UART's TX
+// buffer has room, so nothing here ever waits for the line.
+static void drain_replies() {
+  bbrig::TxQueue<128>& q = core.tx();
+  while (!q.empty()) {
+    int room = Serial.availableForWrite();
+    if (room <= 0) return;
+    const char* p;
+    uint8_t n = q.front(&p);
+    if (n > room) n = (uint8_t)room;
+    Serial.write((const uint8_t*)p, n);
+    q.pop(n);
+  }
+}
+
+void setup() {
+  motor_setup();                    // motor off first
+  pinMode(BBLAB_PIN_PROBE, OUTPUT);
+  probe_out = portOutputRegister(digitalPinToPort(BBLAB_PIN_PROBE));
+  probe_mask = digitalPinToBitMask(BBLAB_PIN_PROBE);
+  *probe_out &= (uint8_t)~probe_mask;
+  ping_setup();
+  Serial.begin(BBLAB_BAUD);
+  char banner[32];
+  uint8_t n = bbrig::Core::ready_line(banner);
+  Serial.write((const uint8_t*)banner, n);
+  wdt_enable(WDTO_250MS);           // a hung loop resets the board, and a reset stops the motor
+}
+
+void loop() {
+  wdt_reset();
+  uint32_t now = micros();
+  while (core.can_rx() && Serial.available() > 0) core.rx((uint8_t)Serial.read(), now);
+  drain_replies();
+
+  now = micros();
+  if (!core.due(now)) return;
+  *probe_out |= probe_mask;
+  uint16_t echo = ping_take();
+  ping_trigger();
+  uint16_t adc = (uint16_t)analogRead(BBLAB_TILT_ADC);
+  bbrig::StepOut out;
+  core.step(now, adc, echo, &out);
+  motor_apply(out.duty, out.reverse);
+  // A frame goes out whole or not at all: never behind a half-sent reply, never waiting.
+  if (out.has_frame && core.tx().empty() && Serial.availableForWrite() >= bbrig::kFrameLen) {
+    Serial.write((const uint8_t*)out.frame, bbrig::kFrameLen);
+    core.frame_sent();
+  }
+  core.step_done(micros() - now);
+  *probe_out &= (uint8_t)~probe_mask;
+}

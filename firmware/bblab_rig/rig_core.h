@@ -1,0 +1,359 @@
+// rig_core.h - the whole rig logic behind one object: commands in, replies out, one control
+// step per period, telemetry frames. The sketch (bblab_rig.ino), the host tests and the
+// firmware-in-the-loop runs all drive this same code; it knows nothing of pins or the UART.
+//
+//   Core core;
+//   core.rx(byte, now_us);            // every received byte; replies queue in core.tx()
+//   if (core.due(now_us)) {           // fixed-rate scheduler, counts late starts
+//     core.step(now_us, adc, echo_us, &out);   // out.duty/out.reverse drive the motor
+//     ... send out.frame if out.has_frame and the UART has room, then core.frame_sent();
+//     core.step_done(duration_us);    // longest step, overruns
+//   }
+//
+// Protocol: firmware/PROTOCOL.md (version 1).
+#ifndef BBLAB_RIG_CORE_H
+#define BBLAB_RIG_CORE_H
+
+#include <stdint.h>
+
+#include "controller.h"
+#include "convert.h"
+#include "frame.h"
+#include "parser.h"
+#include "protocol.h"
+#include "safety.h"
+#include "txqueue.h"
+
+namespace bbrig {
+
+// Settings a host can change, with their reset defaults (PROTOCOL.md "Defaults").
+struct Settings {
+  Gains gains;            // K (4) and NBAR
+  float ref_m;            // REF, m
+  float volt_v;           // VOLT, V (open loop)
+  float v_lim;            // LIM V, V
+  float th_lim;           // LIM TH, rad
+  float alpha;            // FILT
+  uint16_t wdg_ms;        // LIM WDG, ms
+  uint16_t echo_max_us;   // LIM ECHO, µs
+  uint16_t cal_tilt_mv;   // CAL TILT, mV
+  uint16_t cal_ping_mm;   // CAL PING, mm
+  uint8_t tel_n;          // TEL
+  uint8_t mode;           // MODE (Mode)
+
+  void set_defaults() {
+    for (uint8_t k = 0; k < 4; ++k) gains.k[k] = 0.0f;
+    gains.nbar = 0.0f;
+    ref_m = 0.0f;
+    volt_v = 0.0f;
+    v_lim = 12.0f;
+    th_lim = 1.0f;
+    alpha = 0.5f;
+    wdg_ms = 250;
+    echo_max_us = 6000;
+    cal_tilt_mv = 2400;
+    cal_ping_mm = 500;
+    tel_n = 0;
+    mode = kModeIdle;
+  }
+};
+
+// Counters reported by STAT.
+struct Stats {
+  uint32_t ovr;      // loop overruns
+  uint32_t maxus;    // longest control step, µs
+  uint32_t rxerr;    // lines answered ERR
+  uint32_t frames;   // frames sent
+};
+
+// What one control step decided.
+struct StepOut {
+  uint8_t duty;       // PWM 0..255 (0 whenever the motor is off)
+  bool reverse;       // direction pin level (high for u < 0)
+  float u;            // voltage applied, V (0 when off)
+  uint8_t flags;      // status bits of this step
+  uint8_t fault;      // the fault flag that tripped in this step, or 0
+  bool has_frame;     // a telemetry frame is due: frame[0..kFrameLen)
+  const char* frame;  // points into the core; valid until the next step
+};
+
+class Core {
+ public:
+  Core() { reset(); }
+
+  // Everything back to its state after a board reset.
+  void reset() {
+    s_.set_defaults();
+    stats_.ovr = stats_.maxus = stats_.rxerr = stats_.frames = 0;
+    lines_.clear();
+    tx_.clear();
+    est_.restart();
+    armed_ = false;
+    faults_ = 0;
+    last_rx_us_ = 0;
+    seq_ = 0;
+    tel_count_ = 0;
+    ovr_pending_ = false;
+    step_late_ = false;
+    sched_started_ = false;
+    next_due_us_ = 0;
+  }
+
+  // ---- host side --------------------------------------------------------------------
+
+  // Feed one received byte at board time now_us. When it completes a line, exactly one
+  // reply line is queued in tx(); returns true then. Call only while can_rx().
+  bool rx(uint8_t byte, uint32_t now_us) {
+    if (!lines_.push(byte)) return false;
+    if (lines_.too_long()) {
+      reply_err(kErrTooLong);
+      return true;
+    }
+    Command c = parse_command(lines_.line(), lines_.length());
+    if (c.err == kErrUnknown || c.err == kErrBadArg) {
+      reply_err(c.err);
+      return true;
+    }
+    last_rx_us_ = now_us;   // parsed: a valid host message, even if refused below
+    if (c.err != kOk) {
+      reply_err(c.err);
+      return true;
+    }
+    apply(c);
+    return true;
+  }
+
+  // True when the reply queue has room for the longest reply (back-pressure for the UART).
+  bool can_rx() const { return tx_.space() >= kMaxReply; }
+
+  // Queued reply bytes, for the caller to drain (front()/pop()).
+  TxQueue<128>& tx() { return tx_; }
+
+  // ---- control side -----------------------------------------------------------------
+
+  // Fixed-rate scheduler: true when a control step is due at now_us. A step that starts
+  // more than one period late counts an overrun and restarts the schedule from now.
+  bool due(uint32_t now_us) {
+    if (!sched_started_) {
+      sched_started_ = true;
+      next_due_us_ = now_us;
+    }
+    uint32_t late = now_us - next_due_us_;
+    if ((int32_t)late < 0) return false;
+    step_late_ = late > kPeriodUs;
+    if (step_late_) {
+      ++stats_.ovr;
+      ovr_pending_ = true;
+      next_due_us_ = now_us + kPeriodUs;
+    } else {
+      next_due_us_ += kPeriodUs;
+    }
+    return true;
+  }
+
+  // One control period: board time now_us (µs), raw tilt ADC (counts), PING echo of the
+  // previous trigger (µs, 0 = none).
+  void step(uint32_t now_us, uint16_t adc, uint16_t echo_us, StepOut* out) {
+    float x_m = echo_to_x(echo_us, (float)s_.cal_ping_mm * 1.0e-3f);
+    float th_m = tilt_angle(adc, (float)s_.cal_tilt_mv);
+    est_.update(x_m, th_m, s_.alpha);
+
+    float u = 0.0f;
+    if (s_.mode == kModeClosedLoop) {
+      u = control_law(s_.gains, s_.ref_m, est_);
+    } else if (s_.mode == kModeOpenLoop) {
+      u = s_.volt_v;
+    }
+
+    out->fault = 0;
+    if (armed_) {
+      SafetyInputs in;
+      in.since_rx_us = now_us - last_rx_us_;
+      in.wdg_ms = s_.wdg_ms;
+      in.echo_us = echo_us;
+      in.echo_max_us = s_.echo_max_us;
+      in.th_meas = th_m;
+      in.th_lim = s_.th_lim;
+      in.u = u;
+      in.v_lim = s_.v_lim;
+      out->fault = check_safety(in);
+      if (out->fault) {
+        faults_ |= out->fault;
+        armed_ = false;   // motor off in this same period
+      }
+    }
+    if (!armed_) u = 0.0f;
+    out->u = u;
+    out->duty = armed_ ? pwm_duty(u) : (uint8_t)0;
+    out->reverse = armed_ && pwm_reverse(u);
+    out->flags = flags();
+
+    out->has_frame = false;
+    out->frame = frame_;
+    if (s_.tel_n != 0 && ++tel_count_ >= s_.tel_n) {
+      tel_count_ = 0;
+      Frame f;
+      f.seq = seq_++;
+      f.t_us = now_us;
+      f.adc = adc;
+      f.echo_us = echo_us;
+      f.xm = wire_x(x_m);
+      f.thm = wire_th(th_m);
+      f.x = wire_x(est_.x);
+      f.xd = wire_xd(est_.xd);
+      f.th = wire_th(est_.th);
+      f.thd = wire_thd(est_.thd);
+      f.u = wire_u(u);
+      f.flags = out->flags;
+      encode_frame(f, frame_);
+      out->has_frame = true;
+      ovr_pending_ = false;   // reported in this frame
+    }
+  }
+
+  // The caller sent the step's frame (it may skip one that would not fit the UART).
+  void frame_sent() { ++stats_.frames; }
+
+  // The step that began at the last due() took duration_us in all.
+  void step_done(uint32_t duration_us) {
+    if (duration_us > stats_.maxus) stats_.maxus = duration_us;
+    if (duration_us > kPeriodUs) {
+      if (!step_late_) ++stats_.ovr;   // one overrun per step
+      ovr_pending_ = true;
+    }
+  }
+
+  // ---- introspection (tests, diagnostics) -----------------------------------------------
+  const Settings& settings() const { return s_; }
+  const Stats& stats() const { return stats_; }
+  const Estimator& estimate() const { return est_; }
+  bool armed() const { return armed_; }
+  uint8_t faults() const { return faults_; }
+  uint8_t flags() const {
+    uint8_t f = faults_;
+    if (ovr_pending_) f |= kFlagOvr;
+    if (armed_) f |= kFlagArmed;
+    if (s_.mode == kModeClosedLoop) f |= kFlagCl;
+    if (s_.mode == kModeOpenLoop) f |= kFlagOl;
+    return f;
+  }
+
+  // Startup banner "READY proto=1 fw=1.0.0\n" into buf (>= 32 bytes); returns its length.
+  static uint8_t ready_line(char* buf) {
+    char* p = put_str(buf, "READY");
+    p = put_str(p, kVersionTail);
+    *p++ = '\n';
+    return (uint8_t)(p - buf);
+  }
+
+ private:
+  void reply(const char* text) {
+    char buf[kMaxReply];
+    char* p = put_str(buf, text);
+    *p++ = '\n';
+    tx_.push(buf, (uint8_t)(p - buf));
+  }
+
+  void reply_err(uint8_t code) {
+    ++stats_.rxerr;
+    reply(err_text(code));
+  }
+
+  void reply_state_err(const char* text) {
+    ++stats_.rxerr;
+    reply(text);
+  }
+
+  void apply(const Command& c) {
+    switch (c.id) {
+      case kCmdVer: {
+        char buf[kMaxReply];
+        char* p = put_str(buf, "VER");
+        p = put_str(p, kVersionTail);
+        *p = '\0';
+        reply(buf);
+        return;
+      }
+      case kCmdStat: {
+        char buf[kMaxReply];
+        char* p = put_str(buf, "STAT ovr=");
+        p = put_u32(p, stats_.ovr);
+        p = put_str(p, " maxus=");
+        p = put_u32(p, stats_.maxus);
+        p = put_str(p, " rxerr=");
+        p = put_u32(p, stats_.rxerr);
+        p = put_str(p, " frames=");
+        p = put_u32(p, stats_.frames);
+        *p = '\0';
+        reply(buf);
+        return;
+      }
+      case kCmdK:
+        for (uint8_t k = 0; k < 4; ++k) s_.gains.k[k] = c.f[k];
+        break;
+      case kCmdNbar: s_.gains.nbar = c.f[0]; break;
+      case kCmdRef: s_.ref_m = c.f[0]; break;
+      case kCmdVolt: s_.volt_v = c.f[0]; break;
+      case kCmdFilt: s_.alpha = c.f[0]; break;
+      case kCmdLimV: s_.v_lim = c.f[0]; break;
+      case kCmdLimTh: s_.th_lim = c.f[0]; break;
+      case kCmdLimWdg: s_.wdg_ms = (uint16_t)c.i; break;
+      case kCmdLimEcho: s_.echo_max_us = (uint16_t)c.i; break;
+      case kCmdCalTilt: s_.cal_tilt_mv = (uint16_t)c.i; break;
+      case kCmdCalPing: s_.cal_ping_mm = (uint16_t)c.i; break;
+      case kCmdTel:
+        s_.tel_n = (uint8_t)c.i;
+        tel_count_ = 0;
+        break;
+      case kCmdMode:
+        if (armed_) {
+          reply_state_err("ERR 5 armed");
+          return;
+        }
+        s_.mode = c.mode;
+        break;
+      case kCmdStart:
+        if (armed_) {
+          reply_state_err("ERR 5 not idle");
+          return;
+        }
+        if (s_.mode == kModeIdle) {
+          reply_state_err("ERR 5 mode idle");
+          return;
+        }
+        faults_ = 0;
+        armed_ = true;
+        est_.restart();
+        break;
+      case kCmdStop:
+        armed_ = false;
+        faults_ = 0;
+        s_.mode = kModeIdle;
+        break;
+      case kCmdHb:
+      default:
+        break;
+    }
+    reply("OK");
+  }
+
+  Settings s_;
+  Stats stats_;
+  LineReader lines_;
+  TxQueue<128> tx_;
+  Estimator est_;
+  char frame_[kFrameLen];
+  uint32_t last_rx_us_;
+  uint32_t next_due_us_;
+  uint16_t seq_;
+  uint8_t tel_count_;
+  uint8_t faults_;
+  bool armed_;
+  bool ovr_pending_;
+  bool step_late_;
+  bool sched_started_;
+};
+
+}  // namespace bbrig
+
+#endif  // BBLAB_RIG_CORE_H
