@@ -1,0 +1,485 @@
+# tuning.py - gain tuning: a fast step for poles or gains, the spec verdict, a robustness map, the widget
+"""Gain tuning for the ball and beam (report §III–IV, notebook 07).
+
+The report tuned its gains twice: once on paper (−5 ± 5j, then −6 ± 6j so that the full
+fourth-order loop meets 4.33 % overshoot and 0.8 s settling) and once on the rig, where the
+design that met the specs in simulation did not work and the angle gain went from 0.64 to 5
+(final K = [10.7 3.5 5 −0.1]). This module lets a student do both, interactively or
+headlessly:
+
+* :func:`step_for_poles` and :func:`step_for_gains`: the linear closed-loop step (with
+  Nbar) on a uniform grid and its metrics, in well under a millisecond, so a slider feels
+  live. The grid values are exact: the loop is discretized at the grid step with a zero-order
+  hold (exact for a step input) and filtered with ``scipy.signal.lfilter``.
+* :func:`evaluate_specs`: the pass/fail verdict against :data:`REPORT_SPECS`.
+* :func:`robustness_map`: over a grid of two gains, the fraction of Monte-Carlo runs of the
+  realistic loop (:mod:`bblab.batch`) that settle, with a progress bar.
+* :func:`tuner`: a thin ipywidgets face that wires sliders to the functions above.
+
+The pure functions do the work; :func:`tuner` only wires widgets to them, so tests and the
+notebook's headless cells call exactly what the sliders call.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+
+from . import design as _design
+from . import model as _model
+from .metrics import StepMetrics, step_metrics
+
+__all__ = [
+    "REPORT_SPECS",
+    "FAST_POLES",
+    "Specs",
+    "SpecVerdict",
+    "TuningStep",
+    "dominant_poles",
+    "evaluate_specs",
+    "step_for_gains",
+    "step_for_poles",
+    "tuner",
+]
+
+#: The report's two extra (fast) poles (1/s).
+FAST_POLES = (-20.0, -60.0)
+
+
+@dataclass(frozen=True)
+class Specs:
+    """Step-response specs.
+
+    Attributes
+    ----------
+    overshoot_pct : float
+        Largest allowed overshoot (%), strictly less than (the report: "less than 4.33 %").
+    settling_time_s : float
+        Largest allowed settling time (s).
+    band : float
+        Settling band (fraction of the step).
+    steady_state_error : float
+        Largest allowed |steady-state error| (fraction of the step).
+    """
+
+    overshoot_pct: float = 4.33
+    settling_time_s: float = 0.8
+    band: float = 0.02
+    steady_state_error: float = 0.02
+
+    def __post_init__(self):
+        for name, unit in (("overshoot_pct", "%"), ("settling_time_s", "s"),
+                           ("steady_state_error", "fraction")):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"specs.{name} = {v!r} is out of range; allowed: finite and > 0 ({unit})")
+        if not (0 < self.band < 1):
+            raise ValueError(f"specs.band = {self.band!r} is out of range; allowed: 0 < band < 1 (fraction)")
+
+
+#: The report's specs (§III): < 4.33 % overshoot, 0.8 s 2 % settling, 0 steady-state error
+#: (judged as within the 2 % band).
+REPORT_SPECS = Specs()
+
+
+@functools.lru_cache(maxsize=4)
+def _plant(variant="published"):
+    return _model.linear(variant=variant)
+
+
+def _check_plant(sys):
+    sys = _plant() if sys is None else sys
+    if sys.nstates != 4 or sys.ninputs != 1 or sys.isdtime():
+        raise ValueError("sys must be the continuous 4-state, single-input ball-and-beam plant")
+    return sys
+
+
+def dominant_poles(sigma, omega, fast=FAST_POLES):
+    """The four closed-loop poles −σ ± jω plus the two fast real poles.
+
+    Parameters
+    ----------
+    sigma : float
+        Real-part magnitude of the dominant pair (1/s), > 0.
+    omega : float
+        Damped frequency (rad/s), ≥ 0 (0 gives a double real pole at −σ).
+    fast : (float, float)
+        The two other poles (1/s), real and < 0; the report's −20 and −60.
+
+    Returns
+    -------
+    tuple of complex
+        Four poles, the dominant pair first.
+
+    Raises
+    ------
+    ValueError
+        σ ≤ 0, ω < 0, or a fast pole that is not negative.
+
+    Examples
+    --------
+    >>> dominant_poles(6, 6)
+    ((-6+6j), (-6-6j), (-20+0j), (-60+0j))
+    """
+    sigma, omega = float(sigma), float(omega)
+    if not (np.isfinite(sigma) and sigma > 0):
+        raise ValueError(f"sigma = {sigma!r} is out of range; allowed: finite and > 0 (1/s)")
+    if not (np.isfinite(omega) and omega >= 0):
+        raise ValueError(f"omega = {omega!r} is out of range; allowed: finite and >= 0 (rad/s)")
+    fast = tuple(float(f) for f in fast)
+    if len(fast) != 2 or not all(np.isfinite(f) and f < 0 for f in fast):
+        raise ValueError(f"fast = {fast!r} is out of range; allowed: two finite poles < 0 (1/s)")
+    return (complex(-sigma, omega), complex(-sigma, -omega), complex(fast[0]), complex(fast[1]))
+
+
+@dataclass(frozen=True)
+class TuningStep:
+    """A linear closed-loop step response with Nbar, for tuning.
+
+    Attributes
+    ----------
+    time : numpy.ndarray
+        Time (s).
+    position : numpy.ndarray
+        Spool position x (m).
+    control : numpy.ndarray
+        Motor voltage u (V).
+    reference : float
+        Step size (m).
+    K : numpy.ndarray, shape (4,)
+        Gain (V/m, V s/m, V/rad, V s/rad).
+    Nbar : float
+        Reference gain (V/m).
+    poles : numpy.ndarray
+        Closed-loop poles eig(A − BK) (1/s).
+    metrics : StepMetrics
+        Metrics of the response (all NaN when it diverged).
+    """
+
+    time: np.ndarray = field(repr=False)
+    position: np.ndarray = field(repr=False)
+    control: np.ndarray = field(repr=False)
+    reference: float
+    K: np.ndarray
+    Nbar: float
+    poles: np.ndarray
+    metrics: StepMetrics
+
+    @property
+    def stable(self):
+        """All closed-loop poles in the open left half plane."""
+        return bool(np.all(self.poles.real < 0))
+
+    def plot(self, axes=None, specs=None):
+        """Position (cm) with the spec bands, and the control effort (V), against time.
+
+        Parameters
+        ----------
+        axes : sequence of two matplotlib Axes, optional
+            Where to draw; default a new figure with two stacked axes.
+        specs : Specs, optional
+            Draw its overshoot ceiling and settling band (default :data:`REPORT_SPECS`).
+
+        Returns
+        -------
+        numpy.ndarray of matplotlib Axes
+        """
+        import matplotlib.pyplot as plt
+
+        specs = REPORT_SPECS if specs is None else specs
+        if axes is None:
+            _, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 5), height_ratios=(2, 1))
+        ax, axu = axes
+        draw_spec_bands(ax, self.reference * 100, specs, self.time[-1])
+        ax.plot(self.time, self.position * 100, color="C0", label="x")
+        ax.set_ylabel("spool position x (cm)")
+        lim = 2.5 * abs(self.reference) * 100
+        ax.set_ylim(-0.2 * lim, lim)
+        ax.legend(loc="lower right", fontsize="small")
+        axu.plot(self.time, self.control, color="C1")
+        axu.set_ylabel("motor voltage u (V)")
+        axu.set_xlabel("time (s)")
+        for a in axes:
+            a.grid(True, alpha=0.3)
+        return np.asarray(axes)
+
+
+def draw_spec_bands(ax, reference, specs, t_end):
+    """Shade a step's spec region: the overshoot ceiling and the settling band after Ts.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    reference : float
+        Step size, in the axis' units (e.g. cm).
+    specs : Specs
+    t_end : float
+        End of the time axis (s).
+
+    Returns
+    -------
+    matplotlib Axes
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> import matplotlib.pyplot as plt
+    >>> ax = draw_spec_bands(plt.figure().add_subplot(), 5.0, REPORT_SPECS, 3.0)
+    >>> len(ax.lines) >= 2
+    True
+    """
+    r = float(reference)
+    ceiling = r * (1 + specs.overshoot_pct / 100)
+    ax.axhline(ceiling, color="C3", ls="--", lw=1, label=f"{specs.overshoot_pct:.2f} % OS limit")
+    ax.axhline(r, color="0.4", ls=":", lw=1)
+    ax.fill_between([specs.settling_time_s, t_end], r * (1 - specs.band), r * (1 + specs.band),
+                    color="C2", alpha=0.25, lw=0,
+                    label=f"±{100 * specs.band:.0f} % band after {specs.settling_time_s:.2f} s")
+    ax.axvline(specs.settling_time_s, color="C2", ls="--", lw=1)
+    return ax
+
+
+def _time_grid(horizon_s, samples):
+    horizon_s, samples = float(horizon_s), int(samples)
+    if not (np.isfinite(horizon_s) and horizon_s > 0):
+        raise ValueError(f"horizon_s = {horizon_s!r} is out of range; allowed: finite and > 0 (s)")
+    if samples < 10:
+        raise ValueError(f"samples = {samples!r} is out of range; allowed: >= 10")
+    return np.linspace(0.0, horizon_s, samples)
+
+
+def _linear_step(sys, K, Nbar, t, amplitude):
+    """x and u of the continuous loop u = Nbar·r − K·x for a step r, at the grid points.
+
+    A step is constant between grid points, so the ZOH discretization at the grid step is
+    exact there; the discrete loop is run as two transfer functions with lfilter (C speed).
+    """
+    n = sys.nstates
+    dt = float(t[1] - t[0])
+    Acl = sys.A - sys.B @ K[None, :]
+    Bcl = sys.B[:, 0] * Nbar
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = Acl * dt
+    M[:n, n] = Bcl * dt
+    E = scipy.linalg.expm(M)
+    Phi, Gam = E[:n, :n], E[:n, n:]
+    C = np.vstack([sys.C[:1], -K[None, :]])
+    D = np.array([[0.0], [Nbar]])
+    num, den = scipy.signal.ss2tf(Phi, Gam, C, D)
+    r = np.full(t.size, float(amplitude))
+    with np.errstate(over="ignore", invalid="ignore"):
+        # zero initial state: y[k] = C x[k] + D r[k] at t_k, x[0] = 0
+        y = scipy.signal.lfilter(num[0], den, r)
+        u = scipy.signal.lfilter(num[1], den, r)
+    return y, u
+
+
+def step_for_gains(K, Nbar=None, *, sys=None, amplitude=0.05, horizon_s=3.0, samples=3001,
+                   band=0.02):
+    """The linear closed-loop step for a gain K and its metrics.
+
+    Parameters
+    ----------
+    K : array_like, shape (4,)
+        State-feedback gain (V/m, V s/m, V/rad, V s/rad).
+    Nbar : float, optional
+        Reference gain (V/m); default −1/(C(A−BK)⁻¹B), which is K[0] for this plant.
+    sys : control.StateSpace, optional
+        Continuous plant (default ``bblab.model.linear()``).
+    amplitude : float
+        Step size (m), non-zero; the report used 0.05 m.
+    horizon_s : float
+        Length of the record (s).
+    samples : int
+        Number of grid points (≥ 10); 3001 over 3 s is a 1 ms grid.
+    band : float
+        Settling band (fraction).
+
+    Returns
+    -------
+    TuningStep
+
+    Raises
+    ------
+    ValueError
+        A K that is not four finite numbers, a zero step, or a bad grid.
+
+    Examples
+    --------
+    >>> s = step_for_gains([13.9198, 3.2479, 0.6386, -0.0069])
+    >>> round(s.metrics.overshoot_pct, 2), round(s.metrics.settling_time_s, 3), round(s.Nbar, 4)
+    (3.75, 0.771, 13.9198)
+    """
+    sys = _check_plant(sys)
+    K = np.asarray(K, dtype=float).reshape(-1)
+    if K.size != sys.nstates or not np.isfinite(K).all():
+        raise ValueError(f"K = {K.tolist()} is out of range; allowed: {sys.nstates} finite gains")
+    if not (np.isfinite(amplitude) and amplitude != 0):
+        raise ValueError(f"amplitude = {amplitude!r} is out of range; allowed: finite and non-zero (m)")
+    t = _time_grid(horizon_s, samples)
+    poles = np.linalg.eigvals(sys.A - sys.B @ K[None, :])
+    if Nbar is None:
+        try:
+            Nbar = _design.reference_gain(sys, K)
+        except ValueError:
+            Nbar = float(K[0])
+    Nbar = float(Nbar)
+    y, u = _linear_step(sys, K, Nbar, t, amplitude)
+    if np.all(np.isfinite(y)) and abs(y[-1]) > 0:
+        m = step_metrics(t, y, amplitude, u, band, y0=0.0)
+    else:
+        nan = float("nan")
+        m = StepMetrics(nan, nan, nan, nan, float(np.nanmax(np.abs(u))) if np.isfinite(u).any()
+                        else nan, nan, nan, False, band)
+    order = np.lexsort((poles.imag, -poles.real))
+    return TuningStep(t, y, u, float(amplitude), K, Nbar, poles[order], m)
+
+
+def step_for_poles(sigma, omega, *, fast=FAST_POLES, sys=None, amplitude=0.05, horizon_s=3.0,
+                   samples=3001, band=0.02):
+    """Place −σ ± jω (and the fast poles), then run :func:`step_for_gains`.
+
+    Parameters
+    ----------
+    sigma : float
+        Real-part magnitude of the dominant pair (1/s), > 0.
+    omega : float
+        Damped frequency (rad/s), ≥ 0.
+    fast : (float, float)
+        The two other poles (1/s), < 0.
+    sys, amplitude, horizon_s, samples, band
+        As :func:`step_for_gains`.
+
+    Returns
+    -------
+    TuningStep
+
+    Raises
+    ------
+    ValueError
+        As :func:`dominant_poles` and :func:`step_for_gains`.
+
+    Examples
+    --------
+    >>> s = step_for_poles(6, 6)
+    >>> [round(float(k), 4) for k in s.K]
+    [13.9274, 3.2497, 0.6386, -0.0069]
+    >>> round(s.metrics.overshoot_pct, 2), round(s.metrics.settling_time_s, 3)
+    (3.74, 0.77)
+    """
+    sys = _check_plant(sys)
+    fb = _design.place(sys, dominant_poles(sigma, omega, fast))
+    return step_for_gains(fb.K, fb.Nbar, sys=sys, amplitude=amplitude, horizon_s=horizon_s,
+                          samples=samples, band=band)
+
+
+@dataclass(frozen=True)
+class SpecVerdict:
+    """Pass/fail of a step response against specs.
+
+    Attributes
+    ----------
+    overshoot_pct, settling_time_s, steady_state_error, peak_control_V : float
+        The measured values (%, s, fraction, V); NaN for a diverged response.
+    stable : bool
+        Whether the response stayed finite and settled.
+    meets_overshoot, meets_settling, meets_steady_state : bool
+        Each spec on its own.
+    specs : Specs
+    """
+
+    overshoot_pct: float
+    settling_time_s: float
+    steady_state_error: float
+    peak_control_V: float
+    stable: bool
+    meets_overshoot: bool
+    meets_settling: bool
+    meets_steady_state: bool
+    specs: Specs = REPORT_SPECS
+
+    @property
+    def passed(self):
+        """All specs met."""
+        return bool(self.stable and self.meets_overshoot and self.meets_settling
+                    and self.meets_steady_state)
+
+    def summary(self):
+        """The verdict as fixed-precision text, one line per spec.
+
+        Returns
+        -------
+        str
+        """
+        if not self.stable:
+            return "unstable or unsettled: the response does not settle ✗"
+        mark = {True: "✓", False: "✗"}
+        s = self.specs
+        ess = 100 * self.steady_state_error
+        ess = 0.0 if abs(ess) < 0.005 else ess  # no "-0.00"
+        lines = [
+            f"overshoot     {self.overshoot_pct:6.2f} %   (< {s.overshoot_pct:.2f} %)  {mark[self.meets_overshoot]}",
+            f"settling time {self.settling_time_s:6.3f} s   (<= {s.settling_time_s:.3f} s) {mark[self.meets_settling]}",
+            f"steady state  {ess:+6.2f} %   (|e| <= {100 * s.steady_state_error:.1f} %) "
+            f"{mark[self.meets_steady_state]}",
+            f"peak |u|      {self.peak_control_V:6.3f} V",
+            "PASS: meets every spec" if self.passed else "FAIL: misses a spec",
+        ]
+        return "\n".join(lines)
+
+    def __str__(self):
+        return self.summary()
+
+
+def evaluate_specs(result, specs=None):
+    """Judge a step response (or its metrics) against specs.
+
+    Parameters
+    ----------
+    result : TuningStep or StepMetrics or object with ``.metrics``
+        The response.
+    specs : Specs, optional
+        Default :data:`REPORT_SPECS` (4.33 %, 0.8 s, 2 %).
+
+    Returns
+    -------
+    SpecVerdict
+
+    Raises
+    ------
+    TypeError
+        If ``result`` carries no :class:`~bblab.metrics.StepMetrics`.
+
+    Examples
+    --------
+    >>> v = evaluate_specs(step_for_poles(5, 5))
+    >>> v.meets_overshoot, v.meets_settling, round(v.settling_time_s, 2)
+    (True, False, 0.91)
+    >>> evaluate_specs(step_for_poles(6, 6)).passed
+    True
+    """
+    specs = REPORT_SPECS if specs is None else specs
+    m = result if isinstance(result, StepMetrics) else getattr(result, "metrics", None)
+    if not isinstance(m, StepMetrics):
+        raise TypeError(f"result must be a TuningStep or StepMetrics, got {type(result).__name__}")
+    stable = bool(np.isfinite(m.overshoot_pct) and np.isfinite(m.settling_time_s)
+                  and np.isfinite(m.steady_state_error))
+    if isinstance(result, TuningStep):
+        stable = stable and result.stable
+    os_, ts, ess = m.overshoot_pct, m.settling_time_s, m.steady_state_error
+    return SpecVerdict(
+        overshoot_pct=float(os_),
+        settling_time_s=float(ts),
+        steady_state_error=float(ess),
+        peak_control_V=float(m.peak_control_V),
+        stable=stable,
+        meets_overshoot=bool(stable and os_ < specs.overshoot_pct),
+        meets_settling=bool(stable and ts <= specs.settling_time_s),
+        meets_steady_state=bool(stable and abs(ess) <= specs.steady_state_error),
+        specs=specs,
+    )

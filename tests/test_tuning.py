@@ -1,0 +1,115 @@
+"""Tests for bblab.tuning.
+
+Numbers are pinned from ../shared/reference/report-claims.md ("Design" table) or computed
+independently here (control.step_response on a dense grid, control.place on Eq. 7 as
+printed).
+"""
+
+import control
+import numpy as np
+import pytest
+
+from bblab import tuning
+
+# Eq. 7 as printed, B typo fixed (report-claims.md), to compare with the report's printed K
+A7 = np.array([[0, 1, 0, 0], [0, 0, 1.7758, 0], [0, 0, 0, 1], [0, 0, 0, -116.0426]], dtype=float)
+B7 = np.array([[0.0], [0.0], [0.0], [3495.3]])
+EQ7 = control.ss(A7, B7, [[1.0, 0, 0, 0]], 0)
+K1_REPORT = [9.6665, 2.5777, 0.5865, -0.0075]
+K2_REPORT = [13.9198, 3.2479, 0.6386, -0.0069]
+
+
+def test_dominant_poles_and_errors():
+    assert tuning.dominant_poles(5, 5) == (-5 + 5j, -5 - 5j, -20, -60)
+    assert tuning.dominant_poles(3, 0, fast=(-10, -30)) == (-3, -3, -10, -30)
+    with pytest.raises(ValueError, match=r"sigma = -1\.0 is out of range"):
+        tuning.dominant_poles(-1, 5)
+    with pytest.raises(ValueError, match="omega"):
+        tuning.dominant_poles(5, -1)
+    with pytest.raises(ValueError, match="fast"):
+        tuning.dominant_poles(5, 5, fast=(-20, 3))
+
+
+def test_report_designs_on_eq7():
+    """The report's K, OS and Ts (report-claims 'Design' table), within its tolerances."""
+    s2 = tuning.step_for_poles(6, 6, sys=EQ7)
+    assert np.allclose(s2.K, K2_REPORT, rtol=1e-3, atol=5e-5)
+    assert s2.metrics.overshoot_pct == pytest.approx(3.74, abs=0.1)
+    assert s2.metrics.settling_time_s == pytest.approx(0.769, abs=0.005)
+    assert s2.metrics.peak_control_V == pytest.approx(0.75, abs=0.005)
+    assert s2.Nbar == pytest.approx(s2.K[0], rel=1e-9)
+    s1 = tuning.step_for_poles(5, 5, sys=EQ7)
+    assert np.allclose(s1.K, K1_REPORT, rtol=1e-3, atol=5e-5)
+    assert s1.metrics.overshoot_pct == pytest.approx(3.93, abs=0.1)
+    assert s1.metrics.settling_time_s == pytest.approx(0.911, abs=0.005)
+    assert s1.metrics.peak_control_V == pytest.approx(0.53, abs=0.005)
+
+
+def test_without_nbar_dc_gain_is_one_over_k0():
+    s = tuning.step_for_gains(K2_REPORT, Nbar=1.0, sys=EQ7, horizon_s=6.0, samples=6001)
+    assert s.position[-1] / 0.05 == pytest.approx(1 / K2_REPORT[0], rel=1e-3)
+    assert s.position[-1] / 0.05 == pytest.approx(0.0718, abs=1e-4)
+
+
+@pytest.mark.parametrize(
+    "poles",
+    [(-6 + 6j, -6 - 6j, -20, -60), (-2 + 9j, -2 - 9j, -20, -60), (-6, -6, -20, -60),
+     (-1 + 0.5j, -1 - 0.5j, -20, -20)],
+)
+def test_fast_step_matches_control_step_response(poles):
+    """The lfilter path equals python-control's own step response on the same grid."""
+    sys = control.ss(A7, B7, [[1.0, 0, 0, 0]], 0)
+    K = np.asarray(control.acker(A7, B7, poles)).ravel()
+    t = np.linspace(0, 4, 801)
+    s = tuning.step_for_gains(K, sys=sys, horizon_s=4, samples=801)
+    cl = control.ss(A7 - B7 @ K[None], B7 * K[0], np.vstack([[1.0, 0, 0, 0], -K]), [[0], [K[0]]])
+    ref = control.step_response(cl, t)
+    assert np.max(np.abs(s.position - 0.05 * ref.outputs[0])) < 1e-9
+    assert np.max(np.abs(s.control - 0.05 * ref.outputs[1])) < 1e-7
+
+
+def test_evaluate_specs_report_story():
+    v1 = tuning.evaluate_specs(tuning.step_for_poles(5, 5))
+    assert v1.meets_overshoot and not v1.meets_settling and not v1.passed
+    v2 = tuning.evaluate_specs(tuning.step_for_poles(6, 6))
+    assert v2.passed
+    text = v2.summary()
+    assert "PASS" in text and "3.74 %" in text and "0.770 s" in text
+    assert "-0.00" not in tuning.evaluate_specs(tuning.step_for_poles(5, 5)).summary()
+    # overshoot spec: ζ = 0.5 overshoots about 16 % (second-order formula)
+    v = tuning.evaluate_specs(tuning.step_for_poles(8, 8 * np.sqrt(3), fast=(-80, -90)))
+    assert v.overshoot_pct == pytest.approx(16.3, abs=1.5) and not v.meets_overshoot
+    with pytest.raises(TypeError, match="StepMetrics"):
+        tuning.evaluate_specs(3.0)
+
+
+def test_unstable_gains_fail_cleanly():
+    # the report's final rig K, read in the published model's units, is unstable there
+    s = tuning.step_for_gains([10.7, 3.5, 5, -0.1])
+    assert not s.stable
+    v = tuning.evaluate_specs(s)
+    assert not v.passed and not v.stable
+    assert "unstable" in v.summary()
+
+
+def test_bad_inputs():
+    with pytest.raises(ValueError, match="K = .* allowed: 4 finite gains"):
+        tuning.step_for_gains([1, 2, 3])
+    with pytest.raises(ValueError, match="amplitude"):
+        tuning.step_for_gains(K2_REPORT, amplitude=0.0)
+    with pytest.raises(ValueError, match="horizon_s"):
+        tuning.step_for_gains(K2_REPORT, horizon_s=-1)
+    with pytest.raises(ValueError, match="specs.band"):
+        tuning.Specs(band=2.0)
+
+
+def test_plot_draws_bands():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    axes = tuning.step_for_poles(6, 6).plot()
+    assert axes[0].get_ylabel() == "spool position x (cm)"
+    assert axes[1].get_ylabel() == "motor voltage u (V)"
+    plt.close("all")
