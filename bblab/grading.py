@@ -22,7 +22,11 @@ else ``ex<N>`` (N = 1-based ordinal among the graded cells).
    ``NBVAL_SKIP`` are not run, as under ``pytest --nbval``. The notebook then runs in a
    fresh ``python3`` kernel (nbclient, ``allow_errors``, a per-cell timeout, working
    directory = the reference's directory) up to the last graded cell. An exception in an
-   earlier cell does not stop the later cells.
+   earlier cell does not stop the later cells. Up to ``jobs`` submissions run at once,
+   each in its own kernel process; a thread pool drives them (the driving side only relays
+   kernel messages, so threads suffice, and they avoid multiprocessing's pitfalls with
+   ``spawn`` from notebooks or stdin and ``fork`` with threads). Ctrl-C kills the live
+   kernels at once.
 4. **Compare** each graded cell's new output with the reference's stored output. A graded
    cell whose own output is an error is ``error``; a cell timeout kills the kernel, and the
    exercise it belongs to and all later ones are ``timeout``; a dead kernel makes the
@@ -52,7 +56,9 @@ import csv
 import logging
 import math
 import os
+import signal
 import subprocess
+import threading
 import types
 from collections import Counter, OrderedDict
 from concurrent.futures import ThreadPoolExecutor
@@ -65,6 +71,7 @@ from nbval.plugin import (
     coalesce_streams,
     find_comment_markers,
     find_metadata_tags,
+    get_sanitize_patterns,
     nocolors,
 )
 
@@ -80,6 +87,7 @@ __all__ = [
     "compare_outputs",
     "grade",
     "graded_cells",
+    "read_sanitize_file",
     "student_version",
 ]
 
@@ -305,6 +313,36 @@ def _comparable(outputs):
     return kept
 
 
+def read_sanitize_file(path):
+    """The ``(regex, replacement)`` pairs of an nbval sanitize file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A file in nbval's ``--nbval-sanitize-with`` format (``regex: ...`` and
+        ``replace: ...`` line pairs).
+
+    Returns
+    -------
+    list of (str, str)
+        The pairs, in file order, for ``sanitize_patterns`` of :func:`grade`.
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``path`` does not exist.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> f = pathlib.Path(tempfile.mkdtemp()) / "sanitize.cfg"
+    >>> _ = f.write_text("regex: [0-9.]+ s\\nreplace: T s\\n")
+    >>> read_sanitize_file(f)
+    [('[0-9.]+ s', 'T s')]
+    """
+    return list(get_sanitize_patterns(Path(path).read_text(encoding="utf-8")))
+
+
 @dataclass(frozen=True)
 class Comparison:
     """Result of :func:`compare_outputs`.
@@ -407,7 +445,26 @@ def _structure(exercises, located):
 # --- execution (runs in a worker thread) -------------------------------------------------
 
 
-async def _run_cells(nb, last, timeout, kernel_name, cwd, startup_timeout):
+class _Run:
+    """What the worker threads of one :func:`grade` call share: a stop flag and live kernels."""
+
+    def __init__(self):
+        self.stop = threading.Event()
+        self.pids = set()
+        self.lock = threading.Lock()
+
+    def interrupt(self):
+        """Stop the workers: kill every live kernel so that no thread waits for a timeout."""
+        self.stop.set()
+        with self.lock:
+            for pid in self.pids:
+                try:
+                    os.kill(pid, getattr(signal, "SIGKILL", signal.SIGTERM))
+                except OSError:
+                    pass
+
+
+async def _run_cells(run, nb, last, timeout, kernel_name, cwd, startup_timeout):
     from nbclient import NotebookClient
     from nbclient.exceptions import CellTimeoutError, DeadKernelError
 
@@ -424,11 +481,17 @@ async def _run_cells(nb, last, timeout, kernel_name, cwd, startup_timeout):
         resources={"metadata": {"path": cwd}},
         log=_NBCLIENT_LOG,
     )
-    stop, started = (None, None, ""), False
+    stop, started, pid = (None, None, ""), False, None
     try:
         async with client.async_setup_kernel(stderr=subprocess.DEVNULL):  # kernel chatter
             started = True
+            pid = getattr(getattr(client.km, "provisioner", None), "pid", None)
+            with run.lock:
+                run.pids.add(pid)
             for index in range(last + 1):
+                if run.stop.is_set():
+                    stop = index, "error", "grading was interrupted"
+                    break
                 try:
                     await client.async_execute_cell(
                         nb.cells[index], index, execution_count=client.code_cells_executed + 1
@@ -446,12 +509,15 @@ async def _run_cells(nb, last, timeout, kernel_name, cwd, startup_timeout):
         if not started:  # nothing ran
             return 0, "error", f"the kernel failed to start: {exc!r}"
         # else: shutting down a hung or dead kernel failed; the results stand
+    finally:
+        with run.lock:  # the kernel is gone; never signal a reused pid
+            run.pids.discard(pid)
     return stop
 
 
-def _execute(nb, last, timeout, kernel_name, cwd, startup_timeout):
+def _execute(run, nb, last, timeout, kernel_name, cwd, startup_timeout):
     """Worker thread: run cells 0..last of ``nb`` in a new kernel; (outputs, stop info)."""
-    stop = asyncio.run(_run_cells(nb, last, timeout, kernel_name, cwd, startup_timeout))
+    stop = asyncio.run(_run_cells(run, nb, last, timeout, kernel_name, cwd, startup_timeout))
     outputs = {
         i: [dict(o) for o in c.get("outputs", [])]
         for i, c in enumerate(nb.cells)
@@ -718,6 +784,9 @@ def grade(
     for s in subs:
         if not Path(s).is_file():
             raise FileNotFoundError(f"submission {s!r} does not exist")
+    dupes = [s for s, n in Counter(os.path.abspath(s) for s in subs).items() if n > 1]
+    if dupes:
+        raise ValueError(f"submissions {dupes} are given twice; allowed: each file once")
     for name, value in (("timeout", timeout), ("startup_timeout", startup_timeout)):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
             raise ValueError(f"{name} = {value!r} is out of range; allowed: finite and > 0 (s)")
@@ -756,17 +825,23 @@ def grade(
     results = {}
     if runnable:
         # Each submission runs in its own kernel process; threads only relay its messages.
+        run = _Run()
         with ThreadPoolExecutor(max_workers=min(jobs, len(runnable))) as pool:
             for k in runnable:
                 _, _, nb, last = plans[k]
                 futures[k] = pool.submit(
-                    _execute, nb, last, timeout, kernel_name, cwd, startup_timeout
+                    _execute, run, nb, last, timeout, kernel_name, cwd, startup_timeout
                 )
-            for k, fut in futures.items():
-                try:
-                    results[k] = fut.result()
-                except Exception as exc:  # noqa: BLE001 - the worker itself failed; go on
-                    results[k] = ({}, (0, "error", f"grading worker failed: {exc!r}"))
+            try:
+                for k, fut in futures.items():
+                    try:
+                        results[k] = fut.result()
+                    except Exception as exc:  # noqa: BLE001 - the worker itself failed; go on
+                        results[k] = ({}, (0, "error", f"grading worker failed: {exc!r}"))
+            except BaseException:  # Ctrl-C: leave no kernel running, wait for no timeout
+                pool.shutdown(wait=False, cancel_futures=True)
+                run.interrupt()
+                raise
 
     rows = []
     for k, s in enumerate(subs):

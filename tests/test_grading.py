@@ -290,6 +290,8 @@ def test_cli_grade_bad_usage_exits_2(workdir, tmp_path, capsys, argv, message):
 def test_grade_missing_submission_and_empty_reference(workdir, tmp_path):
     with pytest.raises(FileNotFoundError, match="submission"):
         grading.grade(workdir / "ref.ipynb", [tmp_path / "absent.ipynb"])
+    with pytest.raises(ValueError, match="given twice"):
+        grading.grade(workdir / "ref.ipynb", [workdir / "ref.ipynb", workdir / "ref.ipynb"])
     nbformat.write(new_notebook(cells=[new_code_cell("1")]), tmp_path / "plain.ipynb")
     with pytest.raises(ValueError, match="no cell tagged 'graded'"):
         grading.grade(tmp_path / "plain.ipynb", [tmp_path / "plain.ipynb"])

@@ -41,6 +41,12 @@ def register(sub):
         default=None,
         help="markdown summary to write (default: the CSV path with suffix .md)",
     )
+    p.add_argument(
+        "--sanitize-with",
+        metavar="FILE",
+        default=None,
+        help="nbval sanitize file (regex/replace pairs) applied before comparing outputs",
+    )
     p.add_argument("--kernel-name", default="python3", help="Jupyter kernel (default: python3)")
     p.add_argument("submissions", nargs="+", metavar="SUBMISSION.ipynb")
     p.set_defaults(func=run)
@@ -67,15 +73,19 @@ def run(args):
     if summary.resolve() == out.resolve():
         return _fail("grade", f"--summary = {str(summary)!r} would overwrite the CSV")
     try:
+        patterns = grading.read_sanitize_file(args.sanitize_with) if args.sanitize_with else ()
         report = grading.grade(
             args.reference,
             args.submissions,
             timeout=args.timeout,
             jobs=args.jobs,
             kernel_name=args.kernel_name,
+            sanitize_patterns=patterns,
         )
     except (FileNotFoundError, ValueError) as exc:
         return _fail("grade", exc)
+    except ImportError as exc:  # nbclient is needed to run notebooks
+        return _fail("grade", f"{exc}; install it with `pip install nbclient`")
     out.parent.mkdir(parents=True, exist_ok=True)
     summary.parent.mkdir(parents=True, exist_ok=True)
     report.to_csv(out)
