@@ -101,6 +101,7 @@ def submissions(ref):
     subs["tampered"] = tampered
 
     subs["loop"] = _variant(ref, sol_sum="while True:\n    pass")
+    subs["crash"] = _variant(ref, sol_sum="import os\nos._exit(1)")  # the kernel dies
     subs["exception"] = _variant(
         ref, sol_area="def area(r):\n    return r / 0", sol_sum="total = undefined_name"
     )
@@ -136,6 +137,7 @@ EXPECTED = {
     "wrong": ("pass", "fail", "pass", "pass"),
     "tampered": ("fail", "pass", "fail", "pass"),
     "loop": ("pass", "timeout", "timeout", "timeout"),
+    "crash": ("pass", "error", "error", "error"),
     "exception": ("error", "error", "pass", "pass"),
     "deleted": ("pass", "missing", "missing", "pass"),
     "reordered": ("missing", "missing", "pass", "pass"),
@@ -192,6 +194,7 @@ def _row(report, workdir, name, exercise):
 
 def test_details_explain_the_status(report, workdir):
     assert "timeout" in _row(report, workdir, "loop", "sum").detail
+    assert "kernel died" in _row(report, workdir, "crash", "check-root").detail
     assert _row(report, workdir, "exception", "check-area").detail.startswith("ZeroDivisionError")
     assert _row(report, workdir, "exception", "sum").detail.startswith("NameError")
     assert _row(report, workdir, "deleted", "sum").detail == "solution cell missing"
@@ -228,8 +231,8 @@ def test_markdown_summary(report, workdir):
     md = report.to_markdown()
     assert f"| {workdir / 'ref.ipynb'} | 4.5 | 4.5 | 4 | 0 | 0 | 0 | 0 |" in md
     assert f"| {workdir / 'loop.ipynb'} | 2 | 4.5 | 1 | 0 | 0 | 3 | 0 |" in md
-    # area passes in ref, wrong, loop, deleted, check_first, noids: 6 of 11
-    assert "| check-area | 2 | 6/11 (55%) | 1 | 2 | 0 | 2 |" in md
+    # area passes in ref, wrong, loop, crash, deleted, check_first, noids: 7 of 12
+    assert "| check-area | 2 | 7/12 (58%) | 1 | 2 | 0 | 2 |" in md
 
 
 # --- CLI ---------------------------------------------------------------------------------------
