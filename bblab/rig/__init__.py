@@ -1,0 +1,46 @@
+# rig - the lab rig: wire protocol, firmware port, simulated rig, serial client, diagnosis
+"""The rig: real (Arduino over USB serial) or simulated, one API and one wire protocol.
+
+* :mod:`bblab.rig.protocol`: protocol v1 (``firmware/PROTOCOL.md``) in Python.
+* :mod:`bblab.rig.firmware`: the firmware core ported to Python (parser, controller,
+  velocity filter, PWM, safety, counters).
+* :mod:`bblab.rig.simrig`: the firmware port against :class:`bblab.simulate.Plant`,
+  served in-process, at ``socket://127.0.0.1:PORT`` or on a pty.
+* :mod:`bblab.rig.client`: :class:`Rig` (``Rig.connect(None | "sim" | port)``).
+* :mod:`bblab.rig.diagnose`: :func:`diagnose_rig`.
+
+Submodules are imported lazily, so ``import bblab.rig.protocol`` stays light.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+__all__ = [
+    "ProtocolError",
+    "Rig",
+    "RigDisconnected",
+    "RigError",
+    "RigNotFound",
+    "RigTimeout",
+    "VersionMismatch",
+    "client",
+    "diagnose",
+    "diagnose_rig",
+    "firmware",
+    "protocol",
+    "simrig",
+]
+
+_CLIENT = {"Rig", "RigError", "RigNotFound", "RigTimeout", "RigDisconnected", "ProtocolError",
+           "VersionMismatch"}
+
+
+def __getattr__(name):
+    if name in _CLIENT:
+        return getattr(importlib.import_module(".client", __name__), name)
+    if name == "diagnose_rig":
+        return importlib.import_module(".diagnose", __name__).diagnose_rig
+    if name in ("protocol", "firmware", "simrig", "client", "diagnose"):
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,541 @@
+# rig/firmware.py - the firmware core in Python: line reader, estimator, control, PWM, safety
+"""A Python port of the rig firmware's core, ``firmware/bblab_rig/rig_core.h``.
+
+The simulated rig (:mod:`bblab.rig.simrig`) runs this port against the simulated plant,
+so a session against the simulation follows the same rules as the Uno. It mirrors the
+C++ ``bbrig::Core`` call for call::
+
+    core = Core()
+    replies = core.receive(data, now_us)      # C++: core.rx(byte, now_us) per byte
+    if core.due(now_us):                      # fixed-rate scheduler, counts late starts
+        out = core.step(now_us, adc, echo_us) # out.duty / out.reverse drive the motor
+        if out.frame is not None:             # send it, then
+            core.frame_sent()
+        core.step_done(duration_us)           # longest step, overruns
+
+Arithmetic is in 32-bit floats (``numpy.float32``), as on the AVR and in the host build
+of the core, with the same order of operations, so that the port and the host-compiled
+core give the same replies, PWM and frame bytes (``tests/test_rig_firmware_port.py``
+checks this through ``tests/firmware/core_repl.cpp``). ``asinf`` comes from the C
+library when ctypes finds one, else from ``math.asin`` rounded to 32 bits.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import protocol as P
+from .protocol import ErrorCode, Flag
+
+__all__ = [
+    "TOO_LONG",
+    "Core",
+    "Estimator",
+    "LineReader",
+    "Settings",
+    "Stats",
+    "StepOut",
+    "control_law",
+    "echo_to_x",
+    "pwm_duty",
+    "round_i16",
+    "tilt_angle",
+]
+
+f32 = np.float32
+_ADC_MV_PER_COUNT = f32(5000.0) / f32(1023.0)
+_TILT_PER_MV = f32(1.0) / f32(2000.0)
+_PING_M_PER_US = f32(0.344424e-3) / f32(2.0)
+_PWM_PER_VOLT = f32(255.0) / f32(12.0)
+_PERIOD_HZ = f32(100.0)
+_E4, _E3, _EM3 = f32(1.0e4), f32(1.0e3), f32(1.0e-3)
+_HALF = f32(0.5)
+
+
+def _load_asinf():
+    name = ctypes.util.find_library("m")
+    if name:
+        try:
+            fn = ctypes.CDLL(name).asinf
+            fn.restype, fn.argtypes = ctypes.c_float, [ctypes.c_float]
+            return lambda s: f32(fn(float(s)))
+        except (OSError, AttributeError):  # pragma: no cover - platform without libm
+            pass
+    return lambda s: f32(math.asin(float(s)))  # pragma: no cover
+
+
+_asinf = _load_asinf()
+
+
+# --- conversions (convert.h, controller.h) ---------------------------------------------------
+
+def tilt_angle(adc, level_mv):
+    """Beam angle (rad, float32) from ADC counts: asin(clamp((V − level)/2000 mV, −1, 1)).
+
+    Examples
+    --------
+    >>> round(float(tilt_angle(491, f32(2400))), 6)
+    -9.8e-05
+    """
+    s = (f32(adc) * _ADC_MV_PER_COUNT - f32(level_mv)) * _TILT_PER_MV
+    s = f32(1.0) if s > 1.0 else f32(-1.0) if s < -1.0 else s
+    return _asinf(s)
+
+
+def echo_to_x(echo_us, ping_to_centre_m):
+    """Spool position (m, float32) from a PING echo (µs): echo·c/2 − CAL_PING.
+
+    Examples
+    --------
+    >>> round(float(echo_to_x(2903, f32(500) * f32(1e-3))), 6)
+    -6.9e-05
+    """
+    return f32(echo_us) * _PING_M_PER_US - f32(ping_to_centre_m)
+
+
+def round_i16(v):
+    """Round to nearest, halves away from zero, clamp to int16; NaN → 0 (as ``round_i16``).
+
+    Examples
+    --------
+    >>> round_i16(f32(2.5)), round_i16(f32(-2.5)), round_i16(f32(1e6)), round_i16(f32("nan"))
+    (3, -3, 32767, 0)
+    """
+    if math.isnan(v):
+        return 0
+    if v >= 32767.0:
+        return 32767
+    if v <= -32768.0:
+        return -32768
+    t = int(v)
+    frac = v - f32(t)
+    if frac >= _HALF:
+        t += 1
+    elif frac <= -_HALF:
+        t -= 1
+    return max(-32768, min(32767, t))
+
+
+def pwm_duty(u):
+    """PWM duty min(255, round(\\|u\\|·255/12)), halves up; NaN → 0.
+
+    Examples
+    --------
+    >>> pwm_duty(f32(0.75)), pwm_duty(f32(-6.0)), pwm_duty(f32(20.0))
+    (16, 128, 255)
+    """
+    a = abs(f32(u)) * _PWM_PER_VOLT
+    if not a < 254.5:
+        return 0 if math.isnan(a) else 255
+    t = int(a)
+    return t + 1 if a - f32(t) >= _HALF else t
+
+
+# --- line assembly (parser.h LineReader) -----------------------------------------------------
+
+class _TooLong:
+    __slots__ = ()
+
+    def __repr__(self):
+        return "<TOO_LONG>"
+
+
+TOO_LONG = _TooLong()
+"""Returned by :meth:`LineReader.push` for a line longer than 40 characters."""
+
+
+class LineReader:
+    """Assemble received bytes into command lines (``parser.h`` ``LineReader``).
+
+    A line ends with ``\\n``; one ``\\r`` right before it is dropped; any other byte is
+    part of the line. A line of more than 40 characters is reported as :data:`TOO_LONG`
+    when its ``\\n`` arrives.
+
+    Examples
+    --------
+    >>> r = LineReader()
+    >>> [r.push(b) for b in b"HB\\r\\n"][-1]
+    b'HB'
+    >>> [r.push(b) for b in b"A" * 41 + b"\\n"][-1]
+    <TOO_LONG>
+    """
+
+    def __init__(self):
+        self._buf = bytearray()
+        self._overflow = False
+
+    def clear(self):
+        """Drop a partial line."""
+        self._buf.clear()
+        self._overflow = False
+
+    def push(self, byte):
+        """Feed one byte; return None, or the line it ended (bytes, or :data:`TOO_LONG`)."""
+        if byte != 0x0A:
+            if len(self._buf) < P.MAX_LINE + 1:     # room for 40 characters and a '\r'
+                self._buf.append(byte)
+            else:
+                self._overflow = True
+            return None
+        line = bytes(self._buf)
+        if line.endswith(b"\r"):
+            line = line[:-1]
+        too_long = self._overflow or len(line) > P.MAX_LINE
+        self.clear()
+        return TOO_LONG if too_long else line
+
+
+# --- estimator, settings, counters -----------------------------------------------------------
+
+class Estimator:
+    """Positions as measured; velocities by filtered difference (``controller.h``).
+
+    v_k = α·v_{k−1} + (1 − α)·(p_k − p_{k−1})/T with T = 10 ms, and v = 0 on the first
+    update after :meth:`restart`. Attributes ``x, xd, th, thd`` (m, m/s, rad, rad/s).
+
+    Examples
+    --------
+    >>> e = Estimator()
+    >>> for p in (0.0, 0.01, 0.02):
+    ...     e.update(f32(p), f32(0.0), f32(0.5))
+    >>> round(float(e.xd), 4)
+    0.75
+    """
+
+    def __init__(self):
+        self.restart()
+
+    def restart(self):
+        """The next update starts afresh (velocities 0, no previous position)."""
+        self._fresh = True
+        self.x = self.xd = self.th = self.thd = f32(0.0)
+
+    def update(self, x_m, th_m, alpha):
+        """One period with measured x (m), θ (rad) and filter coefficient α."""
+        if self._fresh:
+            self.xd = self.thd = f32(0.0)
+            self._fresh = False
+        else:
+            b = (f32(1.0) - alpha) * _PERIOD_HZ
+            self.xd = alpha * self.xd + b * (x_m - self.x)
+            self.thd = alpha * self.thd + b * (th_m - self.th)
+        self.x, self.th = f32(x_m), f32(th_m)
+
+
+def control_law(k, nbar, ref_m, e):
+    """u = Nbar·r − (k₁x̂ + k₂ẋ̂ + k₃θ̂ + k₄θ̇̂) in volts (float32, the C++ order).
+
+    Examples
+    --------
+    >>> e = Estimator(); e.update(f32(0.0), f32(0.0), f32(0.5))
+    >>> round(float(control_law([f32(13.9198)] * 4, f32(13.9198), f32(0.05), e)), 4)
+    0.696
+    """
+    return nbar * ref_m - (k[0] * e.x + k[1] * e.xd + k[2] * e.th + k[3] * e.thd)
+
+
+class Settings:
+    """What the host can set, with PROTOCOL.md's reset defaults (float32 where C++ has float).
+
+    Attributes: ``k`` (4 gains), ``nbar``, ``ref_m``, ``volt_v``, ``v_lim``, ``th_lim``,
+    ``alpha`` (float32); ``wdg_ms``, ``echo_max_us``, ``cal_tilt_mv``, ``cal_ping_mm``,
+    ``tel_n`` (int); ``mode`` (``"IDLE"``, ``"CL"`` or ``"OL"``).
+    """
+
+    def __init__(self):
+        self.k = [f32(0.0)] * 4
+        self.nbar = self.ref_m = self.volt_v = f32(0.0)
+        self.v_lim, self.th_lim, self.alpha = f32(12.0), f32(1.0), f32(0.5)
+        self.wdg_ms, self.echo_max_us = 250, 6000
+        self.cal_tilt_mv, self.cal_ping_mm = 2400, 500
+        self.tel_n = 0
+        self.mode = "IDLE"
+
+
+@dataclass
+class Stats:
+    """The ``STAT`` counters: overruns, longest step (µs), ``ERR`` lines, frames sent."""
+
+    ovr: int = 0
+    maxus: int = 0
+    rxerr: int = 0
+    frames: int = 0
+
+
+@dataclass(frozen=True)
+class StepOut:
+    """What one control step decided (``rig_core.h`` ``StepOut``).
+
+    Attributes
+    ----------
+    duty : int
+        PWM 0 … 255 (0 whenever the motor is off).
+    reverse : bool
+        Direction pin (high for u < 0).
+    u : float
+        Applied voltage (V); 0 when off.
+    flags : int
+        Status bits of this step.
+    fault : int
+        The fault flag that tripped in this step, or 0.
+    frame : bytes or None
+        The telemetry frame due this step (54 bytes), if any.
+    """
+
+    duty: int
+    reverse: bool
+    u: float
+    flags: int
+    fault: int
+    frame: bytes | None
+
+
+# --- the core --------------------------------------------------------------------------------
+
+class Core:
+    """The rig logic behind one object: commands in, replies out, one control step a period.
+
+    Examples
+    --------
+    >>> core = Core()
+    >>> core.receive(b"MODE OL\\nVOLT 1.5\\nSTART\\nTEL 1\\n", now_us=0)
+    b'OK\\nOK\\nOK\\nOK\\n'
+    >>> out = core.step(10000, adc=491, echo_us=2903)
+    >>> out.duty, out.reverse, P.flag_names(out.flags), len(out.frame)
+    (32, False, ['ARMED', 'OL'], 54)
+    >>> out = core.step(260001, adc=491, echo_us=2903)   # 260 ms without a host message
+    >>> out.duty, P.flag_names(out.fault)
+    (0, ['WDG'])
+    """
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self):
+        """Everything back to its power-on state; returns the ``READY`` line (bytes)."""
+        self.s = Settings()
+        self.stats = Stats()
+        self.lines = LineReader()
+        self.tx = bytearray()
+        self.est = Estimator()
+        self.armed = False
+        self.faults = 0
+        self.last_rx_us = 0
+        self.seq = 0
+        self._tel_count = 0
+        self._ovr_pending = False
+        self._step_late = False
+        self._sched_started = False
+        self._next_due_us = 0
+        return self.ready_line()
+
+    @staticmethod
+    def ready_line():
+        """``b"READY proto=1 fw=1.0.0\\n"``."""
+        return (P.version_line("READY") + "\n").encode("ascii")
+
+    # -- host side ---------------------------------------------------------------------------
+    def rx(self, byte, now_us):
+        """Feed one received byte at board time ``now_us`` (µs).
+
+        Returns True when it completed a line; then exactly one reply line was appended
+        to :attr:`tx`.
+        """
+        line = self.lines.push(byte)
+        if line is None:
+            return False
+        if line is TOO_LONG:
+            self._reply_err(P.CommandError(ErrorCode.TOO_LONG))
+            return True
+        try:
+            cmd = P.parse_command(line)
+        except P.CommandError as e:
+            if e.code == ErrorCode.RANGE:
+                self.last_rx_us = int(now_us) & 0xFFFFFFFF
+            self._reply_err(e)
+            return True
+        self.last_rx_us = int(now_us) & 0xFFFFFFFF   # parsed: valid, even if refused below
+        self._apply(cmd)
+        return True
+
+    def receive(self, data, now_us):
+        """Feed bytes at board time ``now_us``; return (and clear) the queued reply bytes."""
+        for b in bytes(data):
+            self.rx(b, now_us)
+        out = bytes(self.tx)
+        self.tx.clear()
+        return out
+
+    def _reply(self, text):
+        self.tx += text.encode("ascii") + b"\n"
+
+    def _reply_err(self, err):
+        self.stats.rxerr += 1
+        self._reply(err.reply())
+
+    def _apply(self, cmd):
+        s, key, a = self.s, cmd.key, cmd.args
+        if key == "VER":
+            return self._reply(P.version_line("VER"))
+        if key == "STAT":
+            st = self.stats
+            return self._reply(f"STAT ovr={st.ovr} maxus={st.maxus} rxerr={st.rxerr} "
+                               f"frames={st.frames}")
+        if key == "K":
+            s.k = [f32(v) for v in a]
+        elif key == "NBAR":
+            s.nbar = f32(a[0])
+        elif key == "REF":
+            s.ref_m = f32(a[0])
+        elif key == "VOLT":
+            s.volt_v = f32(a[0])
+        elif key == "FILT":
+            s.alpha = f32(a[0])
+        elif key == "LIM V":
+            s.v_lim = f32(a[0])
+        elif key == "LIM TH":
+            s.th_lim = f32(a[0])
+        elif key == "LIM WDG":
+            s.wdg_ms = a[0]
+        elif key == "LIM ECHO":
+            s.echo_max_us = a[0]
+        elif key == "CAL TILT":
+            s.cal_tilt_mv = a[0]
+        elif key == "CAL PING":
+            s.cal_ping_mm = a[0]
+        elif key == "TEL":
+            s.tel_n = a[0]
+            self._tel_count = 0
+        elif key == "MODE":
+            if self.armed:
+                return self._reply_err(P.CommandError(ErrorCode.STATE, "armed"))
+            s.mode = a[0]
+        elif key == "START":
+            if self.armed:
+                return self._reply_err(P.CommandError(ErrorCode.STATE, "not idle"))
+            if s.mode == "IDLE":
+                return self._reply_err(P.CommandError(ErrorCode.STATE, "mode idle"))
+            self.faults = 0
+            self.armed = True
+            self.est.restart()
+        elif key == "STOP":
+            self.armed = False
+            self.faults = 0
+            s.mode = "IDLE"
+        return self._reply("OK")            # HB, and every accepted setting
+
+    # -- control side ------------------------------------------------------------------------
+    def due(self, now_us):
+        """Fixed-rate scheduler: whether a step is due at ``now_us`` (µs).
+
+        A step that starts more than one period late counts an overrun and restarts the
+        schedule from now.
+        """
+        now_us = int(now_us) & 0xFFFFFFFF
+        if not self._sched_started:
+            self._sched_started = True
+            self._next_due_us = now_us
+        late = (now_us - self._next_due_us) & 0xFFFFFFFF
+        if late >= 0x80000000:
+            return False
+        self._step_late = late > P.PERIOD_US
+        if self._step_late:
+            self.stats.ovr += 1
+            self._ovr_pending = True
+            self._next_due_us = (now_us + P.PERIOD_US) & 0xFFFFFFFF
+        else:
+            self._next_due_us = (self._next_due_us + P.PERIOD_US) & 0xFFFFFFFF
+        return True
+
+    def step(self, now_us, adc, echo_us):
+        """One control period.
+
+        Parameters
+        ----------
+        now_us : int
+            Board time at the start of the step (µs).
+        adc : int
+            Raw tilt ADC (counts, 0 … 1023).
+        echo_us : int
+            PING echo of the previous trigger (µs, round trip; 0 = none).
+
+        Returns
+        -------
+        StepOut
+        """
+        s = self.s
+        now_us = int(now_us) & 0xFFFFFFFF
+        adc, echo_us = int(adc) & 0xFFFF, int(echo_us) & 0xFFFF
+        with np.errstate(all="ignore"):
+            x_m = echo_to_x(echo_us, f32(s.cal_ping_mm) * _EM3)
+            th_m = tilt_angle(adc, s.cal_tilt_mv)
+            self.est.update(x_m, th_m, s.alpha)
+            u = f32(0.0)
+            if s.mode == "CL":
+                u = control_law(s.k, s.nbar, s.ref_m, self.est)
+            elif s.mode == "OL":
+                u = s.volt_v
+            fault = 0
+            if self.armed:
+                if ((now_us - self.last_rx_us) & 0xFFFFFFFF) > s.wdg_ms * 1000:
+                    fault = Flag.WDG
+                elif echo_us < P.ECHO_MIN_US or echo_us > s.echo_max_us:
+                    fault = Flag.BALL
+                elif not abs(th_m) <= s.th_lim:
+                    fault = Flag.ANGLE
+                elif not abs(u) <= s.v_lim:
+                    fault = Flag.VLIM
+                if fault:
+                    self.faults |= int(fault)
+                    self.armed = False             # motor off in this same period
+            if not self.armed:
+                u = f32(0.0)
+            duty = pwm_duty(u) if self.armed else 0
+            reverse = bool(self.armed and u < 0.0)
+            flags = self.flags()
+            frame = None
+            if s.tel_n != 0:
+                self._tel_count += 1
+                if self._tel_count >= s.tel_n:
+                    self._tel_count = 0
+                    e = self.est
+                    frame = P.Frame(
+                        seq=self.seq, t_us=now_us, adc=adc, echo_us=echo_us,
+                        xm=round_i16(x_m * _E4), thm=round_i16(th_m * _E4),
+                        x=round_i16(e.x * _E4), xd=round_i16(e.xd * _E4),
+                        th=round_i16(e.th * _E4), thd=round_i16(e.thd * _E3),
+                        u=round_i16(u * _E3), flags=flags).encode()
+                    self.seq = (self.seq + 1) & 0xFFFF
+                    self._ovr_pending = False      # reported in this frame
+        return StepOut(duty, reverse, float(u), flags, int(fault), frame)
+
+    def frame_sent(self):
+        """The caller sent the step's frame (it may skip one that would not fit the UART)."""
+        self.stats.frames += 1
+
+    def step_done(self, duration_us):
+        """The step that began at the last :meth:`due` took ``duration_us`` (µs) in all."""
+        duration_us = int(duration_us)
+        self.stats.maxus = max(self.stats.maxus, duration_us)
+        if duration_us > P.PERIOD_US:
+            if not self._step_late:
+                self.stats.ovr += 1                # one overrun per step
+            self._ovr_pending = True
+
+    def flags(self):
+        """The status bits now (faults, OVR pending, ARMED, mode)."""
+        f = self.faults
+        if self._ovr_pending:
+            f |= Flag.OVR
+        if self.armed:
+            f |= Flag.ARMED
+        if self.s.mode == "CL":
+            f |= Flag.CL
+        elif self.s.mode == "OL":
+            f |= Flag.OL
+        return int(f)

@@ -1,0 +1,292 @@
+"""Protocol v1 in Python against the shared test vectors, and a fuzz of both parsers.
+
+The vectors (``firmware/test_vectors.json``) are the lead's, written from PROTOCOL.md; the
+firmware core's host tests check the same file, so the two ends agree byte for byte.
+"""
+import json
+import math
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from bblab.rig import protocol as P
+from bblab.rig.firmware import Core
+
+VECTORS = json.loads((Path(__file__).resolve().parents[1] / "firmware" / "test_vectors.json")
+                     .read_text())
+FUZZ = {"frames": 0, "lines": 0, "bad_lines": 0}
+
+
+def test_versions_match_vectors():
+    assert VECTORS["protocol"] == P.PROTOCOL_VERSION
+    assert VECTORS["firmware"] == P.FIRMWARE_VERSION
+
+
+@pytest.mark.parametrize("v", VECTORS["crc8"], ids=lambda v: v["ascii"])
+def test_crc8_vectors(v):
+    assert P.crc8(v["ascii"].encode()) == v["crc"]
+
+
+def test_crc8_check_value_is_smbus():
+    # CRC-8/SMBUS catalogue check value (reveng): 0xF4
+    assert P.crc8(b"123456789") == 0xF4
+
+
+@pytest.mark.parametrize("v", VECTORS["frames"], ids=lambda v: str(v["fields"]["seq"]))
+def test_frame_vectors_encode_and_decode(v):
+    f = P.Frame(**v["fields"])
+    assert f.encode() == v["bytes"].encode("ascii")
+    assert P.Frame.decode(v["bytes"].encode("ascii")) == f
+
+
+def test_frame_size_and_budget():
+    for v in VECTORS["frames"]:
+        assert len(v["bytes"]) == P.FRAME_LEN == 54
+    # 54 B x 100 Hz over 11520 B/s (115200 baud, 10 bits a byte): PROTOCOL.md's 46.9 %
+    assert P.BANDWIDTH_FRACTION == pytest.approx(0.469, abs=5e-4)
+    assert P.BANDWIDTH_FRACTION <= 0.5
+    assert P.FRAME_LEN <= 64
+
+
+@pytest.mark.parametrize("group", VECTORS["commands"], ids=lambda g: g["group"])
+def test_command_vectors_on_firmware_port(group):
+    fw = Core()
+    for line, reply in group["lines"]:
+        assert fw.receive(line.encode() + b"\n", now_us=0) == reply.encode() + b"\n", line
+
+
+def test_command_vectors_with_crlf():
+    fw = Core()
+    for line, reply in VECTORS["commands"][0]["lines"]:
+        assert fw.receive(line.encode() + b"\r\n", now_us=0) == reply.encode() + b"\n"
+
+
+def test_ready_and_ver_carry_the_same_content():
+    ready = Core().reset().decode()
+    assert ready == "READY proto=1 fw=1.0.0\n"
+    assert P.parse_version(ready) == (1, "1.0.0")
+    assert P.parse_version(P.version_line("VER")) == (1, "1.0.0")
+
+
+def test_frame_decode_errors_have_reasons():
+    good = VECTORS["frames"][1]["bytes"].encode()
+    with pytest.raises(P.FrameError) as e:
+        P.Frame.decode(good[:-5])
+    assert e.value.reason == "length"
+    with pytest.raises(P.FrameError) as e:
+        P.Frame.decode(good.lower())
+    assert e.value.reason == "format"
+    bad = bytearray(good)
+    bad[5] = ord("9") if bad[5] != ord("9") else ord("8")
+    with pytest.raises(P.FrameError) as e:
+        P.Frame.decode(bytes(bad))
+    assert e.value.reason == "crc"
+
+
+def test_si_conversions_pinned():
+    # 0.1 mm, 0.1 mrad, 0.1 mm/s, mrad/s, mV per count (PROTOCOL.md layout)
+    si = P.Frame(**VECTORS["frames"][1]["fields"]).si()
+    assert si["t_s"] == pytest.approx(0.01)
+    assert si["xm"] == pytest.approx(-0.2)
+    assert si["xd"] == pytest.approx(0.0153)
+    assert si["thm"] == pytest.approx(-0.0017)
+    assert si["thd"] == pytest.approx(-0.005)
+    assert si["u"] == pytest.approx(0.75)
+    assert P.flag_names(si["flags"]) == ["ARMED", "CL"]
+
+
+def test_from_si_rounds_and_clamps():
+    f = P.Frame.from_si(seq=0, t_us=0, adc=0, echo_us=0, xm=-0.00005, thm=0.00005, x=10.0,
+                        xd=-10.0, th=0.0, thd=0.0005, u=-0.0005, flags=0)
+    assert (f.xm, f.thm, f.x, f.xd, f.thd, f.u) == (-1, 1, 32767, -32768, 1, -1)
+
+
+def test_sensor_conversions_against_the_report():
+    # a level sensor reads 2.4 V (report §II); 2 V/g (SCA100T-D02)
+    adc_level = round(2400 / 5000 * 1023)
+    assert abs(P.adc_to_angle(adc_level)) < 0.003
+    # 30 degrees: 2.4 V + 2 V * sin(30 deg) = 3.4 V
+    assert P.adc_to_angle(round(3400 / 5000 * 1023)) == pytest.approx(math.radians(30), abs=0.004)
+    # PING: 1130 ft/s; an echo of 2 x 0.5 m / c = 2903.4 us puts the spool at the centre
+    c = 1130 * 0.3048
+    assert P.position_to_echo(0.0) == pytest.approx(1.0 / c * 1e6)
+    assert P.echo_to_position(P.position_to_echo(0.123)) == pytest.approx(0.123)
+    assert not P.echo_valid(114) and P.echo_valid(115) and not P.echo_valid(6001)
+
+
+def test_pwm_is_255_over_12_counts_per_volt():
+    assert P.pwm_duty(12.0) == (255, False)
+    assert P.pwm_duty(-6.0) == (128, True)     # 127.5 rounds away from zero
+    assert P.pwm_duty(100.0) == (255, False)
+    assert P.pwm_duty(0.0) == (0, False)
+
+
+def test_line_builders_fit_and_round_trip():
+    assert P.gains_line([13.9198, 3.2479, 0.6386, -0.0069]) == "K 13.9198 3.2479 0.6386 -0.0069"
+    line = P.gains_line([-1234.56789, 0.000123456, 98765.4321, -3.3333333])
+    assert len(line) <= P.MAX_LINE
+    cmd = P.parse_command(line)
+    assert cmd.args == pytest.approx([-1234.56789, 0.000123456, 98765.4321, -3.3333333], rel=1e-4)
+    # the rig keeps 9 significant digits in a 32-bit float (parser.h)
+    assert P.parse_number("0.5000000001") == 0.5
+    assert P.parse_number("123456789012") == pytest.approx(123456789000.0, rel=1e-7)
+    with pytest.raises(ValueError, match="REF = 0.6 is out of range"):
+        P.ref_line(0.6)
+    with pytest.raises(ValueError, match="K has 3 entries"):
+        P.gains_line([1, 2, 3])
+    with pytest.raises(ValueError, match="finite"):
+        P.nbar_line(float("nan"))
+    assert P.ref_line(1e-133) == "REF 0"
+    assert P.lim_line("WDG", 250.0) == "LIM WDG 250"
+    with pytest.raises(ValueError, match="LIM WDG = 250.5 is not allowed; allowed: an integer"):
+        P.lim_line("WDG", 250.5)
+    assert P.parse_command(P.cal_line("PING", 500)) == P.Command("CAL PING", (500,))
+
+
+def test_number_grammar():
+    for ok in ("12", "-0.0075", "+3", "007.50"):
+        P.parse_number(ok)
+    for bad in ("1.5e-3", "", "-", ".", "0.", ".5", "-.5", "1,5", "0x10", "1 ", "inf", "nan",
+                "--1"):
+        with pytest.raises(P.CommandError):
+            P.parse_number(bad)
+
+
+def test_reply_parsing():
+    assert P.parse_reply(b"OK\n").kind == "OK"
+    r = P.parse_reply("ERR 5 not idle")
+    assert (r.kind, r.code, r.message, r.ok) == ("ERR", 5, "not idle", False)
+    assert P.parse_stat("STAT ovr=1 maxus=2 rxerr=3 frames=4") == {
+        "ovr": 1, "maxus": 2, "rxerr": 3, "frames": 4}
+    with pytest.raises(ValueError, match="not a STAT line"):
+        P.parse_stat("STAT ovr=1")
+
+
+# --- fuzz ------------------------------------------------------------------------------------
+
+SIGNED = st.integers(-40000, 40000)
+FIELDS = st.fixed_dictionaries({
+    "seq": st.integers(0, 0xFFFF), "t_us": st.integers(0, 0xFFFFFFFF),
+    "adc": st.integers(0, 1023), "echo_us": st.integers(0, 0xFFFF),
+    "xm": SIGNED, "thm": SIGNED, "x": SIGNED, "xd": SIGNED, "th": SIGNED, "thd": SIGNED,
+    "u": SIGNED, "flags": st.integers(0, 255)})
+
+
+@settings(max_examples=400, deadline=None)
+@given(FIELDS)
+def test_fuzz_frame_round_trip(fields):
+    FUZZ["frames"] += 1
+    f = P.Frame(**fields)
+    g = P.Frame.decode(f.encode())
+    for k, v in fields.items():
+        want = max(-32768, min(32767, v)) if k in P.SCALES else v
+        assert getattr(g, k) == want
+
+
+@settings(max_examples=600, deadline=None)
+@given(FIELDS, st.data())
+def test_fuzz_corrupted_or_truncated_frames_are_rejected(fields, data):
+    FUZZ["frames"] += 1
+    raw = bytearray(P.Frame(**fields).encode())
+    how = data.draw(st.sampled_from(["byte", "truncate", "insert", "bit"]))
+    if how == "byte":
+        i = data.draw(st.integers(0, len(raw) - 2))
+        raw[i] = data.draw(st.integers(0, 255).filter(lambda b: b != raw[i]))
+    elif how == "bit":
+        i = data.draw(st.integers(0, len(raw) - 2))
+        raw[i] ^= 1 << data.draw(st.integers(0, 7))
+    elif how == "truncate":
+        raw = raw[:data.draw(st.integers(0, len(raw) - 2))] + b"\n"
+    else:
+        i = data.draw(st.integers(0, len(raw) - 1))
+        raw[i:i] = bytes([data.draw(st.integers(0, 255))])
+    with pytest.raises(P.FrameError):
+        P.Frame.decode(bytes(raw))
+
+
+@settings(max_examples=600, deadline=None)
+@given(st.binary(max_size=80))
+def test_fuzz_random_bytes_never_crash_the_frame_decoder(raw):
+    FUZZ["frames"] += 1
+    try:
+        P.Frame.decode(raw)
+    except P.FrameError as e:
+        assert e.reason in ("length", "format", "crc")
+
+
+VALID = st.one_of(
+    st.sampled_from(["VER", "HB", "STAT", "MODE IDLE", "TEL 0", "FILT 0.5", "LIM V 12",
+                     "REF -0.05", "NBAR 13.9198", "K 13.9198 3.2479 0.6386 -0.0069",
+                     "CAL TILT 2400", "LIM WDG 250", "VOLT 0"]),
+    st.floats(-0.5, 0.5).map(lambda r: P.ref_line(r)),
+    st.lists(st.floats(-1e4, 1e4), min_size=4, max_size=4).map(P.gains_line),
+)
+GARBAGE = st.one_of(
+    st.binary(max_size=60).map(lambda b: b.replace(b"\n", b"")),
+    st.text(alphabet="KREFMODLIMVTHWDGSAP 0123456789.-+e\r", max_size=45).map(str.encode),
+)
+
+
+def _mutate(line, data):
+    b = bytearray(line.encode())
+    op = data.draw(st.sampled_from(["truncate", "replace", "insert", "double-space"]))
+    i = data.draw(st.integers(0, max(0, len(b) - 1)))
+    if op == "truncate":
+        b = b[:i]
+    elif op == "replace" and b:
+        b[i] = data.draw(st.integers(0, 255).filter(lambda c: c != 0x0A))
+    elif op == "insert":
+        b[i:i] = bytes([data.draw(st.integers(0, 255).filter(lambda c: c != 0x0A))])
+    else:
+        b = b.replace(b" ", b"  ", 1)
+    return bytes(b)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.one_of(VALID.map(str.encode), GARBAGE,
+                          st.tuples(VALID, st.data()).map(lambda t: _mutate(*t))),
+                min_size=1, max_size=12),
+       st.integers(1, 7))
+def test_fuzz_command_parser(lines, chunk):
+    """Random, truncated and corrupted lines: one reply each, every ERR counted, rig runs on."""
+    fw = Core()
+    stream = b"".join(ln + b"\n" for ln in lines)
+    replies = b""
+    for i in range(0, len(stream), chunk):            # arbitrary read boundaries
+        replies += fw.receive(stream[i:i + chunk], now_us=0)
+    out = replies.split(b"\n")[:-1]
+    assert len(out) == len(lines)                      # exactly one reply per line, in order
+    n_err = 0
+    for line, reply in zip(lines, out):
+        r = P.parse_reply(reply)
+        assert r.kind in ("OK", "ERR", "VER", "STAT")
+        stripped = line[:-1] if line.endswith(b"\r") else line
+        try:
+            P.parse_command(stripped)
+            grammar_ok = True
+        except P.CommandError as e:
+            grammar_ok = False
+            assert r.kind == "ERR" and r.code == e.code
+        if grammar_ok and line.split(b" ")[0] not in (b"START", b"MODE"):
+            assert r.kind != "ERR", line
+        if len(stripped) > P.MAX_LINE:
+            assert reply == b"ERR 4 line too long"
+        n_err += r.kind == "ERR"
+    FUZZ["lines"] += len(lines)
+    FUZZ["bad_lines"] += n_err
+    assert fw.stats.rxerr == n_err                           # every ERR is counted
+    # the rig keeps running: a valid command is still answered and the loop still steps
+    assert fw.receive(b"VER\n", now_us=0) == b"VER proto=1 fw=1.0.0\n"
+    fw.receive(b"STOP\nTEL 1\n", now_us=0)
+    frame = P.Frame.decode(fw.step(10_000, 491, 2903).frame)
+    assert (frame.seq, frame.echo_us, frame.xm) == (0, 2903, -1)
+
+
+def test_fuzz_counts_reported(capsys):
+    # runs last in this module (pytest keeps file order): the counts of the fuzz above
+    with capsys.disabled():
+        print(f"\nfuzz: {FUZZ['frames']} frames, {FUZZ['lines']} command lines "
+              f"({FUZZ['bad_lines']} answered ERR)")
+    assert FUZZ["lines"] == 0 or FUZZ["bad_lines"] > 0
