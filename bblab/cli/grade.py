@@ -32,7 +32,7 @@ def register(sub):
         type=int,
         default=None,
         metavar="N",
-        help="parallel worker processes (default: min(2, CPUs))",
+        help="submissions run at once, each in its own kernel (default: min(2, CPUs))",
     )
     p.add_argument("--out", required=True, metavar="grades.csv", help="CSV file to write")
     p.add_argument(
@@ -68,8 +68,6 @@ def run(args):
     """Run ``bblab grade``; returns the exit code."""
     out = Path(args.out)
     summary = Path(args.summary) if args.summary else out.with_suffix(".md")
-    if out.suffix.lower() != ".csv":
-        return _fail("grade", f"--out = {args.out!r} must end in .csv")
     if summary.resolve() == out.resolve():
         return _fail("grade", f"--summary = {str(summary)!r} would overwrite the CSV")
     try:
