@@ -22,7 +22,7 @@ def pyproject_requirements():
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())
     proj = data["project"]
     reqs = list(proj["dependencies"])
-    for extra in ("lab", "test"):
+    for extra in ("lab", "grade", "test"):
         reqs += proj["optional-dependencies"][extra]
     return dict(_name_spec(r) for r in reqs if "python_version" not in r)
 
