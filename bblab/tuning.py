@@ -34,13 +34,16 @@ from . import model as _model
 from .metrics import StepMetrics, step_metrics
 
 __all__ = [
-    "REPORT_SPECS",
     "FAST_POLES",
-    "Specs",
+    "REPORT_SPECS",
+    "RobustnessMap",
     "SpecVerdict",
+    "Specs",
     "TuningStep",
     "dominant_poles",
+    "draw_spec_bands",
     "evaluate_specs",
+    "robustness_map",
     "step_for_gains",
     "step_for_poles",
     "tuner",
@@ -422,11 +425,12 @@ class SpecVerdict:
         s = self.specs
         ess = 100 * self.steady_state_error
         ess = 0.0 if abs(ess) < 0.005 else ess  # no "-0.00"
+        os_ok, ts_ok = mark[self.meets_overshoot], mark[self.meets_settling]
+        ess_ok = mark[self.meets_steady_state]
         lines = [
-            f"overshoot     {self.overshoot_pct:6.2f} %   (< {s.overshoot_pct:.2f} %)  {mark[self.meets_overshoot]}",
-            f"settling time {self.settling_time_s:6.3f} s   (<= {s.settling_time_s:.3f} s) {mark[self.meets_settling]}",
-            f"steady state  {ess:+6.2f} %   (|e| <= {100 * s.steady_state_error:.1f} %) "
-            f"{mark[self.meets_steady_state]}",
+            f"overshoot     {self.overshoot_pct:6.2f} %   (< {s.overshoot_pct:.2f} %)  {os_ok}",
+            f"settling time {self.settling_time_s:6.3f} s   (<= {s.settling_time_s:.3f} s) {ts_ok}",
+            f"steady state  {ess:+6.2f} %   (|e| <= {100 * s.steady_state_error:.1f} %) {ess_ok}",
             f"peak |u|      {self.peak_control_V:6.3f} V",
             "PASS: meets every spec" if self.passed else "FAIL: misses a spec",
         ]
@@ -483,3 +487,363 @@ def evaluate_specs(result, specs=None):
         meets_steady_state=bool(stable and abs(ess) <= specs.steady_state_error),
         specs=specs,
     )
+
+
+# --- robustness map --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RobustnessMap:
+    """Monte-Carlo outcomes over a grid of two gains (the position gain K[0] and the angle
+    gain K[2], the two the report re-tuned on the rig).
+
+    Attributes
+    ----------
+    k_position : numpy.ndarray, shape (nx,)
+        K[0] values (V/m); Nbar follows K[0].
+    k_angle : numpy.ndarray, shape (ny,)
+        K[2] values (V/rad).
+    base_K : numpy.ndarray, shape (4,)
+        The gain whose K[1] and K[3] are kept.
+    stable_fraction : numpy.ndarray, shape (ny, nx)
+        Fraction of runs that stay on the beam and end within 25 % of the step around the
+        reference (1).
+    pass_fraction : numpy.ndarray, shape (ny, nx)
+        Fraction of runs that meet every spec (:func:`evaluate_specs` rules) (1).
+    median_overshoot_pct, median_settling_s : numpy.ndarray, shape (ny, nx)
+        Medians over the runs that stayed on the beam (%, s); NaN if none did.
+    runs : int
+        Monte-Carlo runs per cell.
+    meta : dict
+        Spread, seed, rate, duration, blocks.
+    """
+
+    k_position: np.ndarray
+    k_angle: np.ndarray
+    base_K: np.ndarray
+    stable_fraction: np.ndarray
+    pass_fraction: np.ndarray
+    median_overshoot_pct: np.ndarray
+    median_settling_s: np.ndarray
+    runs: int
+    meta: dict = field(default_factory=dict, repr=False)
+
+    def best(self):
+        """The cell with the highest pass fraction (ties: highest stable fraction, then the
+        shortest median settling time).
+
+        Returns
+        -------
+        dict
+            ``k_position, k_angle, pass_fraction, stable_fraction, median_settling_s``.
+        """
+        ts = np.where(np.isfinite(self.median_settling_s), self.median_settling_s, np.inf)
+        order = np.lexsort((ts.ravel(), -self.stable_fraction.ravel(), -self.pass_fraction.ravel()))
+        iy, ix = np.unravel_index(order[0], self.pass_fraction.shape)
+        return {"k_position": float(self.k_position[ix]), "k_angle": float(self.k_angle[iy]),
+                "pass_fraction": float(self.pass_fraction[iy, ix]),
+                "stable_fraction": float(self.stable_fraction[iy, ix]),
+                "median_settling_s": float(self.median_settling_s[iy, ix])}
+
+    def plot(self, ax=None, what="stable_fraction", mark=None):
+        """A heat map of one outcome over the gain grid.
+
+        Parameters
+        ----------
+        ax : matplotlib Axes, optional
+        what : {"stable_fraction", "pass_fraction", "median_overshoot_pct", "median_settling_s"}
+        mark : dict of str -> (float, float), optional
+            Labelled points (K[0], K[2]) to mark, e.g. the report's designs.
+
+        Returns
+        -------
+        matplotlib Axes
+        """
+        import matplotlib.pyplot as plt
+
+        labels = {"stable_fraction": "fraction of runs stable (1)",
+                  "pass_fraction": "fraction of runs meeting the specs (1)",
+                  "median_overshoot_pct": "median overshoot (%)",
+                  "median_settling_s": "median 2 % settling time (s)"}
+        if what not in labels:
+            raise ValueError(f"what = {what!r} is not allowed; allowed: {sorted(labels)}")
+        if ax is None:
+            _, ax = plt.subplots(figsize=(6, 4.5))
+        z = getattr(self, what)
+        kw = {"vmin": 0.0, "vmax": 1.0} if what.endswith("fraction") else {}
+        im = ax.pcolormesh(self.k_position, self.k_angle, z, shading="nearest", cmap="viridis", **kw)
+        ax.figure.colorbar(im, ax=ax, label=labels[what])
+        for name, (kx, ka) in (mark or {}).items():
+            ax.plot(kx, ka, "o", mfc="none", mec="w", mew=2, ms=10)
+            ax.annotate(name, (kx, ka), xytext=(6, 6), textcoords="offset points", color="w")
+        ax.set_xlabel("position gain K[0] (V/m)")
+        ax.set_ylabel("angle gain K[2] (V/rad)")
+        return ax
+
+
+class _Progress:
+    """A progress bar: an ipywidgets.IntProgress in a kernel, a line of text elsewhere."""
+
+    def __init__(self, total, kind, label):
+        self.total, self.kind, self.label, self.done = int(total), kind, label, 0
+        self.bar = None
+        if kind == "auto":
+            kind = "widget" if _in_kernel() else "text"
+            self.kind = kind
+        if kind == "widget":
+            import ipywidgets as widgets
+            from IPython.display import display
+
+            self.bar = widgets.IntProgress(value=0, min=0, max=self.total, description=label)
+            display(self.bar)
+        elif kind not in ("text", None):
+            raise ValueError(f"progress = {kind!r} is not allowed; allowed: ['auto', 'widget', 'text', None]")
+
+    def advance(self):
+        self.done += 1
+        if self.bar is not None:
+            self.bar.value = self.done
+        elif self.kind == "text":
+            end = "\n" if self.done == self.total else ""
+            print(f"\r{self.label}: {self.done}/{self.total}", end=end, flush=True)
+
+
+def _in_kernel():
+    try:
+        from IPython import get_ipython
+    except ImportError:  # pragma: no cover
+        return False
+    ip = get_ipython()
+    return ip is not None and getattr(ip, "kernel", None) is not None
+
+
+def robustness_map(k_position, k_angle, *, base_K=None, runs=12, spread=0.1, seed=0, blocks=None,
+                   rate_hz=100.0, duration_s=4.0, amplitude=0.05, specs=None, params=None,
+                   variant="published", progress="auto"):
+    """Monte-Carlo robustness of the realistic loop over a grid of K[0] and K[2].
+
+    Every cell runs the same ``runs`` uncertain plants (common random numbers, drawn by
+    :func:`bblab.batch.sample_coefficients`: a, p and b each within ±``spread``), so the
+    map's contrast comes from the gains, not from the draw. Each row of the grid is one
+    vectorised :func:`bblab.batch.monte_carlo` call; the progress bar advances per row.
+
+    Parameters
+    ----------
+    k_position : array_like, shape (nx,)
+        Position gains K[0] (V/m), > 0; Nbar = K[0].
+    k_angle : array_like, shape (ny,)
+        Angle gains K[2] (V/rad).
+    base_K : array_like, shape (4,), optional
+        Source of K[1] and K[3] (default: the report's −6 ± 6j design).
+    runs : int
+        Monte-Carlo runs per cell, ≥ 1.
+    spread : float
+        Relative parameter spread, 0 ≤ spread < 1.
+    seed : int
+        Seed of the parameter draw and the sensor noise.
+    blocks : bblab.blocks.Blocks, optional
+        The loop's blocks (default: ideal, i.e. only the parameter spread and sampling).
+    rate_hz, duration_s : float
+        Loop rate (Hz) and run length (s).
+    amplitude : float
+        Step size (m).
+    specs : Specs, optional
+        For ``pass_fraction`` (default :data:`REPORT_SPECS`).
+    params, variant
+        The nominal plant.
+    progress : {"auto", "widget", "text", None}
+        "auto": an ``ipywidgets.IntProgress`` inside a Jupyter kernel, else a text line.
+
+    Returns
+    -------
+    RobustnessMap
+
+    Raises
+    ------
+    ValueError
+        An empty grid, a non-positive K[0], or bad Monte-Carlo settings.
+
+    Examples
+    --------
+    >>> m = robustness_map([8.0, 14.0], [0.3, 0.64], runs=4, duration_s=3.0, progress=None)
+    >>> m.stable_fraction.shape, float(m.stable_fraction[1, 1])
+    ((2, 2), 1.0)
+    """
+    from .batch import monte_carlo, sample_coefficients
+
+    kx = np.asarray(k_position, dtype=float).reshape(-1)
+    ka = np.asarray(k_angle, dtype=float).reshape(-1)
+    if kx.size == 0 or ka.size == 0:
+        raise ValueError("k_position and k_angle must each have at least one value")
+    if not (np.all(np.isfinite(kx)) and np.all(kx > 0)):
+        raise ValueError(f"k_position = {kx.tolist()} is out of range; allowed: finite and > 0 (V/m)")
+    if not np.all(np.isfinite(ka)):
+        raise ValueError(f"k_angle = {ka.tolist()} is out of range; allowed: finite (V/rad)")
+    if not (isinstance(runs, (int, np.integer)) and runs >= 1):
+        raise ValueError(f"runs = {runs!r} is out of range; allowed: integer >= 1")
+    specs = REPORT_SPECS if specs is None else specs
+    if base_K is None:
+        base_K = _design.place(_check_plant(None), dominant_poles(6.0, 6.0)).K
+    base_K = np.asarray(base_K, dtype=float).reshape(4)
+    co1 = sample_coefficients(int(runs), spread, seed, params, variant,
+                              load=bool(getattr(blocks, "load", False)))
+    nx = kx.size
+    co = {k: np.tile(v, nx) for k, v in co1.items()}
+    K = np.tile(base_K, (nx * runs, 1))
+    K[:, 0] = np.repeat(kx, runs)
+    shape = (ka.size, nx)
+    stable, passed = np.zeros(shape), np.zeros(shape)
+    med_os, med_ts = np.full(shape, np.nan), np.full(shape, np.nan)
+    bar = _Progress(ka.size, progress, "robustness map")
+    for iy, k2 in enumerate(ka):
+        K[:, 2] = k2
+        b = monte_carlo(K, K[:, 0], n=K.shape[0], spread=spread, seed=seed, reference=amplitude,
+                        duration_s=duration_s, rate_hz=rate_hz, params=params, variant=variant,
+                        blocks=blocks, coefficients=co)
+        m = b.metrics
+        ess = m["steady_state_error"]
+        with np.errstate(invalid="ignore"):
+            ok = (~b.fell) & np.isfinite(ess) & (np.abs(ess) <= 0.25)
+            meets = (ok & (m["overshoot_pct"] < specs.overshoot_pct)
+                     & (m["settling_time_s"] <= specs.settling_time_s)
+                     & (np.abs(ess) <= specs.steady_state_error))
+        for ix in range(nx):
+            sl = slice(ix * runs, (ix + 1) * runs)
+            stable[iy, ix] = ok[sl].mean()
+            passed[iy, ix] = meets[sl].mean()
+            if ok[sl].any():
+                med_os[iy, ix] = float(np.median(m["overshoot_pct"][sl][ok[sl]]))
+                med_ts[iy, ix] = float(np.median(m["settling_time_s"][sl][ok[sl]]))
+        bar.advance()
+    meta = {"spread": float(spread), "seed": int(seed), "rate_hz": float(rate_hz),
+            "duration_s": float(duration_s), "amplitude": float(amplitude),
+            "blocks": None if blocks is None else blocks.to_dict()}
+    return RobustnessMap(kx, ka, base_K, stable, passed, med_os, med_ts, int(runs), meta)
+
+
+# --- the widget ------------------------------------------------------------------------------
+
+
+def tuner(mode="poles", *, sys=None, specs=None, amplitude=0.05, horizon_s=3.0,
+          continuous_update=False):
+    """An ipywidgets tuner: sliders for the dominant poles or for K, a live step with the
+    spec bands, the metrics and the pass/fail verdict.
+
+    The sliders call :func:`step_for_poles` (or :func:`step_for_gains`) and
+    :func:`evaluate_specs`; nothing is computed here that a headless cell cannot call.
+
+    Parameters
+    ----------
+    mode : {"poles", "gains"}
+        Sliders for σ, ω and the two fast poles, or for the four entries of K.
+    sys : control.StateSpace, optional
+        Continuous plant (default ``bblab.model.linear()``).
+    specs : Specs, optional
+        Default :data:`REPORT_SPECS`.
+    amplitude : float
+        Step size (m).
+    horizon_s : float
+        Length of the plotted response (s).
+    continuous_update : bool
+        Recompute while a slider is dragged (True) or on release (False).
+
+    Returns
+    -------
+    ipywidgets.VBox
+        The widget; its ``.sliders`` (dict name → slider), ``.verdict`` (the current
+        :class:`SpecVerdict`), ``.result`` (the current :class:`TuningStep`) and
+        ``.update()`` are there for scripting and tests.
+
+    Raises
+    ------
+    ValueError
+        An unknown mode.
+
+    Examples
+    --------
+    >>> w = tuner("gains")
+    >>> sorted(w.sliders)
+    ['K0', 'K1', 'K2', 'K3']
+    >>> w.sliders["K2"].value = 5.0
+    >>> w.verdict.passed
+    False
+    """
+    import ipywidgets as widgets
+
+    if mode not in ("poles", "gains"):
+        raise ValueError(f"mode = {mode!r} is not allowed; allowed: ['poles', 'gains']")
+    sys = _check_plant(sys)
+    specs = REPORT_SPECS if specs is None else specs
+    style = {"description_width": "9em"}
+    layout = widgets.Layout(width="30em")
+
+    def slider(desc, value, lo, hi, step, fmt=".2f"):
+        return widgets.FloatSlider(value=value, min=lo, max=hi, step=step, description=desc,
+                                   readout_format=fmt, continuous_update=continuous_update,
+                                   style=style, layout=layout)
+
+    base = _design.place(sys, dominant_poles(6.0, 6.0))
+    if mode == "poles":
+        sliders = {
+            "sigma": slider("σ (1/s)", 6.0, 0.5, 20.0, 0.1),
+            "omega": slider("ω (rad/s)", 6.0, 0.0, 20.0, 0.1),
+            "p3": slider("pole 3 (1/s)", FAST_POLES[0], -100.0, -1.0, 1.0, ".0f"),
+            "p4": slider("pole 4 (1/s)", FAST_POLES[1], -150.0, -1.0, 1.0, ".0f"),
+        }
+    else:
+        K = base.K
+        sliders = {
+            "K0": slider("K₀ (V/m)", round(K[0], 3), 0.0, 40.0, 0.01, ".3f"),
+            "K1": slider("K₁ (V s/m)", round(K[1], 3), 0.0, 10.0, 0.01, ".3f"),
+            "K2": slider("K₂ (V/rad)", round(K[2], 4), -1.0, 6.0, 0.001, ".4f"),
+            "K3": slider("K₃ (V s/rad)", round(K[3], 4), -0.05, 0.05, 0.0001, ".4f"),
+        }
+    text = widgets.HTML()
+    out = widgets.Output()
+    box = widgets.VBox([widgets.HBox([widgets.VBox(list(sliders.values())), text]), out])
+
+    def compute():
+        v = {k: s.value for k, s in sliders.items()}
+        if mode == "poles":
+            return step_for_poles(v["sigma"], v["omega"], fast=(v["p3"], v["p4"]), sys=sys,
+                                  amplitude=amplitude, horizon_s=horizon_s)
+        return step_for_gains([v["K0"], v["K1"], v["K2"], v["K3"]], sys=sys, amplitude=amplitude,
+                              horizon_s=horizon_s)
+
+    def update(*_):
+        try:
+            res = compute()
+        except ValueError as e:  # e.g. a pole set place() refuses
+            text.value = f"<pre>{e}</pre>"
+            return
+        verdict = evaluate_specs(res, specs)
+        box.result, box.verdict = res, verdict
+        k = ", ".join(f"{g:.4g}" for g in res.K)
+        text.value = f"<pre>K = [{k}]\nNbar = {res.Nbar:.4g} V/m\n\n{verdict.summary()}</pre>"
+        _redraw(out, res, specs)
+
+    for s in sliders.values():
+        s.observe(update, names="value")
+    box.sliders, box.update = sliders, update
+    update()
+    return box
+
+
+def _redraw(out, res, specs):
+    """Draw the step into an Output widget (inline backends need a fresh figure each time)."""
+    import matplotlib.pyplot as plt
+
+    try:
+        from IPython import get_ipython
+        from IPython.display import clear_output, display
+    except ImportError:  # pragma: no cover - ipywidgets depends on IPython
+        return
+    if get_ipython() is None:
+        return  # headless (a script or a test): nothing to show
+    with out:
+        clear_output(wait=True)
+        fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 4.5), height_ratios=(2, 1))
+        res.plot(axes, specs)
+        fig.tight_layout()
+        display(fig)
+        plt.close(fig)

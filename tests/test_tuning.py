@@ -113,3 +113,67 @@ def test_plot_draws_bands():
     assert axes[0].get_ylabel() == "spool position x (cm)"
     assert axes[1].get_ylabel() == "motor voltage u (V)"
     plt.close("all")
+
+
+def _spectral_radius_100hz(K):
+    """Independent: ZOH plant at 100 Hz (scipy expm) with true-state feedback."""
+    import scipy.linalg
+
+    A = np.array([[0, 1, 0, 0], [0, 0, 1.7748, 0], [0, 0, 0, 1], [0, 0, 0, -116.0436]])
+    B = np.array([0, 0, 0, 3495.29])
+    M = np.zeros((5, 5))
+    M[:4, :4], M[:4, 4] = A * 0.01, B * 0.01
+    E = scipy.linalg.expm(M)
+    return max(abs(np.linalg.eigvals(E[:4, :4] - np.outer(E[:4, 4], K))))
+
+
+def test_robustness_map_agrees_with_spectral_radius(capsys):
+    base = tuning.step_for_poles(6, 6).K
+    kx, ka = np.array([4.0, 14.0, 60.0]), np.array([-0.2, 0.64])
+    m = tuning.robustness_map(kx, ka, runs=3, spread=0.0, duration_s=4.0, progress="text")
+    assert capsys.readouterr().out.endswith("robustness map: 2/2\n")
+    assert m.stable_fraction.shape == (2, 3) and m.runs == 3
+    for iy, k2 in enumerate(ka):
+        for ix, k0 in enumerate(kx):
+            K = base.copy()
+            K[0], K[2] = k0, k2
+            rho = _spectral_radius_100hz(K)
+            assert m.stable_fraction[iy, ix] == (1.0 if rho < 0.999 else 0.0), (k0, k2, rho)
+    # the design itself meets the specs at 100 Hz with no spread (OS < 4.33 %, Ts < 0.8 s)
+    assert m.pass_fraction[1, 1] == 1.0
+    assert m.best()["k_position"] == 14.0 and m.best()["k_angle"] == 0.64
+    with pytest.raises(ValueError, match="k_position"):
+        tuning.robustness_map([-1.0], [0.5], runs=1, progress=None)
+    with pytest.raises(ValueError, match="runs"):
+        tuning.robustness_map([1.0], [0.5], runs=0, progress=None)
+    with pytest.raises(ValueError, match="progress"):
+        tuning.robustness_map([1.0], [0.5], runs=1, progress="bar")
+
+
+def test_robustness_map_plot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    m = tuning.robustness_map([10.0, 14.0], [0.5, 0.64], runs=2, duration_s=2.0, progress=None)
+    ax = m.plot(mark={"design": (14.0, 0.64)})
+    assert ax.get_xlabel() == "position gain K[0] (V/m)"
+    with pytest.raises(ValueError, match="what"):
+        m.plot(what="nope")
+    plt.close("all")
+
+
+def test_tuner_wires_sliders_to_the_pure_functions():
+    w = tuning.tuner("poles")
+    assert w.verdict.passed  # starts at −6 ± 6j
+    w.sliders["sigma"].value = 5.0
+    w.sliders["omega"].value = 5.0
+    ref = tuning.evaluate_specs(tuning.step_for_poles(5, 5))
+    assert w.verdict.settling_time_s == pytest.approx(ref.settling_time_s)
+    assert not w.verdict.passed
+    g = tuning.tuner("gains")
+    g.sliders["K3"].value = 0.05
+    assert "K = [" in g.children[0].children[1].value
+    with pytest.raises(ValueError, match="mode"):
+        tuning.tuner("knobs")
