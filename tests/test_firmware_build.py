@@ -18,26 +18,39 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE = ROOT / "firmware"
 ARDUINO_CORE = Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino")
-UNO_FLASH, UNO_RAM = 32256, 2048          # 32 KiB minus the 512 B bootloader; 2 KiB SRAM
+UNO_FLASH, UNO_RAM = 32256, 2048  # 32 KiB minus the 512 B bootloader; 2 KiB SRAM
 
-MISSING = [tool for tool in ("make", "avr-g++", "avr-gcc", "avr-size", "avr-objcopy")
-           if shutil.which(tool) is None]
+MISSING = [
+    tool
+    for tool in ("make", "avr-g++", "avr-gcc", "avr-size", "avr-objcopy")
+    if shutil.which(tool) is None
+]
 if not (ARDUINO_CORE / "Arduino.h").exists():
     MISSING.append(f"Arduino core ({ARDUINO_CORE}; apt install arduino-core-avr)")
 
 pytestmark = [
     pytest.mark.toolchain,
-    pytest.mark.skipif(bool(MISSING), reason=f"AVR toolchain missing: {', '.join(MISSING)} "
-                       "(apt install make gcc-avr avr-libc binutils-avr arduino-core-avr)"),
+    pytest.mark.skipif(
+        bool(MISSING),
+        reason=f"AVR toolchain missing: {', '.join(MISSING)} "
+        "(apt install make gcc-avr avr-libc binutils-avr arduino-core-avr)",
+    ),
 ]
 
-SIZE_LINE = re.compile(r"bblab_rig: flash (\d+) B of 32256 B \(([\d.]+) %\), "
-                       r"RAM (\d+) B of 2048 B \(([\d.]+) %\), budget 75 %")
+SIZE_LINE = re.compile(
+    r"bblab_rig: flash (\d+) B of 32256 B \(([\d.]+) %\), "
+    r"RAM (\d+) B of 2048 B \(([\d.]+) %\), budget 75 %"
+)
 
 
 def make(build: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(["make", "-C", str(FIRMWARE), f"BUILD={build}", *args],
-                          capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        ["make", "-C", str(FIRMWARE), f"BUILD={build}", *args],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -49,16 +62,17 @@ def build(tmp_path_factory):
 
 
 def section_sizes(elf: Path) -> dict[str, int]:
-    table = subprocess.run(["avr-size", "-A", str(elf)], capture_output=True, text=True,
-                           check=True).stdout
-    return {m[1]: int(m[2]) for m in re.finditer(r"^(\.\w+)\s+(\d+)\s+\d+$", table, re.M)}
+    table = subprocess.run(
+        ["avr-size", "-A", str(elf)], capture_output=True, text=True, check=True
+    ).stdout
+    return {m[1]: int(m[2]) for m in re.finditer(r"^(\.\w+)\s+(\d+)\s+\d+$", table, re.MULTILINE)}
 
 
 def test_sketch_builds_to_elf_and_hex(build):
     out, _ = build
     assert (out / "bblab_rig.elf").stat().st_size > 0
     hex_lines = (out / "bblab_rig.hex").read_text().splitlines()
-    assert hex_lines[0].startswith(":") and hex_lines[-1] == ":00000001FF"   # Intel HEX EOF
+    assert hex_lines[0].startswith(":") and hex_lines[-1] == ":00000001FF"  # Intel HEX EOF
 
 
 def test_size_is_reported_and_within_75_percent(build):
@@ -85,7 +99,7 @@ def test_firmware_reports_the_protocol_versions(build):
     out, _ = build
     vectors = json.loads((FIRMWARE / "test_vectors.json").read_text(encoding="utf-8"))
     tail = f" proto={vectors['protocol']} fw={vectors['firmware']}".encode()
-    assert tail in (out / "bblab_rig.elf").read_bytes()     # READY / VER text in .data
+    assert tail in (out / "bblab_rig.elf").read_bytes()  # READY / VER text in .data
 
 
 def test_ardumoto_pinout_builds(tmp_path):

@@ -29,8 +29,16 @@ VECTORS = json.loads((ROOT / "firmware" / "test_vectors.json").read_text(encodin
 
 CXX = shutil.which("g++")
 CXXFLAGS = [
-    "-std=c++17", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-Wconversion",
-    "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1",
+    "-std=c++17",
+    "-Wall",
+    "-Wextra",
+    "-Werror",
+    "-Wdouble-promotion",
+    "-Wconversion",
+    "-fsanitize=address,undefined",
+    "-fno-sanitize-recover=all",
+    "-g",
+    "-O1",
 ]
 
 pytestmark = pytest.mark.skipif(CXX is None, reason="g++ not found: cannot build the host core")
@@ -48,10 +56,18 @@ def binaries(tmp_path_factory):
     out = tmp_path_factory.mktemp("fwcore")
     jobs = {}
     for name in ("test_core", "core_repl"):
-        cmd = [CXX, *CXXFLAGS, "-I", str(CORE_DIR), str(TEST_SRC / f"{name}.cpp"), "-o",
-               str(out / name)]
-        jobs[name] = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                      text=True)
+        cmd = [
+            CXX,
+            *CXXFLAGS,
+            "-I",
+            str(CORE_DIR),
+            str(TEST_SRC / f"{name}.cpp"),
+            "-o",
+            str(out / name),
+        ]
+        jobs[name] = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
     for name, job in jobs.items():
         log, _ = job.communicate(timeout=120)
         assert job.returncode == 0, f"compiling {name} failed:\n{log}"
@@ -62,8 +78,9 @@ class Repl:
     """A running ``core_repl``: send directives, read the tagged output lines."""
 
     def __init__(self, exe):
-        self.proc = subprocess.Popen([str(exe)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE)
+        self.proc = subprocess.Popen(
+            [str(exe)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        )
         self.sync = 0
 
     def run(self, *directives: str | bytes) -> list[bytes]:
@@ -98,8 +115,10 @@ class Repl:
         """One control step; returns its fields (and 'frame' bytes when one was due)."""
         out = self.run(f"S {t_us} {adc} {echo_us}")
         fields = dict(kv.split("=") for kv in out[0][2:].decode().split())
-        res = {k: (float(v) if k in ("u", "x", "xd", "th", "thd") else int(v))
-               for k, v in fields.items()}
+        res = {
+            k: (float(v) if k in ("u", "x", "xd", "th", "thd") else int(v))
+            for k, v in fields.items()
+        }
         if len(out) > 1:
             assert out[1].startswith(b"F ")
             res["frame"] = out[1][2:] + b"\n"
@@ -118,7 +137,7 @@ class Repl:
 def repl(binaries):
     r = Repl(binaries["core_repl"])
     yield r
-    r.close()   # fails the last test if the sanitizers reported anything at exit
+    r.close()  # fails the last test if the sanitizers reported anything at exit
 
 
 @pytest.fixture
@@ -143,12 +162,23 @@ def crc8(data: bytes) -> int:
 def decode_frame(frame: bytes) -> dict:
     assert len(frame) == 54 and frame[:1] == b"T" and frame[-4:-3] == b"*" and frame[-1:] == b"\n"
     assert int(frame[-3:-1], 16) == crc8(frame[:-4]), "CRC mismatch"
-    widths = [("seq", 4, False), ("t_us", 8, False), ("adc", 3, False), ("echo_us", 4, False),
-              ("xm", 4, True), ("thm", 4, True), ("x", 4, True), ("xd", 4, True),
-              ("th", 4, True), ("thd", 4, True), ("u", 4, True), ("flags", 2, False)]
+    widths = [
+        ("seq", 4, False),
+        ("t_us", 8, False),
+        ("adc", 3, False),
+        ("echo_us", 4, False),
+        ("xm", 4, True),
+        ("thm", 4, True),
+        ("x", 4, True),
+        ("xd", 4, True),
+        ("th", 4, True),
+        ("thd", 4, True),
+        ("u", 4, True),
+        ("flags", 2, False),
+    ]
     pos, out = 1, {}
     for name, n, signed in widths:
-        v = int(frame[pos:pos + n], 16)
+        v = int(frame[pos : pos + n], 16)
         if signed and v >= 0x8000:
             v -= 0x10000
         out[name] = v
@@ -157,25 +187,25 @@ def decode_frame(frame: bytes) -> dict:
 
 
 def round_half_away(v: float) -> int:
-    return int(math.floor(abs(v) + 0.5)) * (1 if v >= 0 else -1)
+    return math.floor(abs(v) + 0.5) * (1 if v >= 0 else -1)
 
 
 def x_of_echo(echo_us: int, cal_ping_mm: int = 500) -> float:
-    return echo_us * 0.344424e-3 / 2 - cal_ping_mm / 1000          # m
+    return echo_us * 0.344424e-3 / 2 - cal_ping_mm / 1000  # m
 
 
 def theta_of_adc(adc: int, cal_tilt_mv: int = 2400) -> float:
     s = (adc * 5000 / 1023 - cal_tilt_mv) / 2000
-    return math.asin(min(1.0, max(-1.0, s)))                      # rad
+    return math.asin(min(1.0, max(-1.0, s)))  # rad
 
 
 def duty_of(u: float) -> int:
-    return min(255, int(math.floor(abs(u) * 255 / 12 + 0.5)))
+    return min(255, math.floor(abs(u) * 255 / 12 + 0.5))
 
 
 WDG, BALL, ANGLE, VLIM, OVR, ARMED, CL, OL = (1 << k for k in range(8))
-GOOD_ECHO = 2903        # 499.9 mm from the PING: the beam centre
-LEVEL_ADC = 491         # 2399.8 mV: level
+GOOD_ECHO = 2903  # 499.9 mm from the PING: the beam centre
+LEVEL_ADC = 491  # 2399.8 mV: level
 
 
 # --------------------------------------------------------------------------------------------
@@ -183,7 +213,9 @@ LEVEL_ADC = 491         # 2399.8 mV: level
 
 
 def test_cpp_unit_tests_pass(binaries):
-    res = subprocess.run([str(binaries["test_core"])], capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        [str(binaries["test_core"])], check=False, capture_output=True, text=True, timeout=60
+    )
     assert res.returncode == 0, res.stdout + res.stderr
     assert re.fullmatch(r"all \d+ checks passed\n", res.stdout), res.stdout
     assert "runtime error" not in res.stderr
@@ -218,8 +250,13 @@ def test_versions_agree_with_the_vectors(core):
 
 def test_a_burst_of_lines_gets_replies_in_order(core):
     data = b"HB\nFOO\nREF 0.1\r\nREF 9\nVER\n"
-    assert core.replies(data) == ["OK", "ERR 1 unknown command", "OK", "ERR 3 out of range",
-                                  "VER proto=1 fw=1.0.0"]
+    assert core.replies(data) == [
+        "OK",
+        "ERR 1 unknown command",
+        "OK",
+        "ERR 3 out of range",
+        "VER proto=1 fw=1.0.0",
+    ]
     # bytes without their '\n' are held until it comes
     assert core.replies(b"H") == []
     assert core.replies(b"B\n") == ["OK"]
@@ -231,14 +268,25 @@ def test_a_burst_of_lines_gets_replies_in_order(core):
 NUMBER = re.compile(rb"[+-]?[0-9]+(\.[0-9]+)?")
 INTEGER = re.compile(rb"[+-]?[0-9]+")
 FLOAT_ARGS = {  # keyword -> (lo, lo_inclusive, hi, hi_inclusive) or None (any number)
-    b"NBAR": None, b"VOLT": None, b"REF": (-0.5, True, 0.5, True), b"FILT": (0, True, 1, False),
+    b"NBAR": None,
+    b"VOLT": None,
+    b"REF": (-0.5, True, 0.5, True),
+    b"FILT": (0, True, 1, False),
 }
-LIM_ARGS = {b"V": ("f", 0, False, 12, True), b"TH": ("f", 0, False, 1.5, True),
-            b"WDG": ("i", 20, True, 10000, True), b"ECHO": ("i", 200, True, 18500, True)}
+LIM_ARGS = {
+    b"V": ("f", 0, False, 12, True),
+    b"TH": ("f", 0, False, 1.5, True),
+    b"WDG": ("i", 20, True, 10000, True),
+    b"ECHO": ("i", 200, True, 18500, True),
+}
 CAL_ARGS = {b"TILT": ("i", 0, True, 5000, True), b"PING": ("i", 20, True, 3000, True)}
-ERR = {1: "ERR 1 unknown command", 2: "ERR 2 bad argument", 3: "ERR 3 out of range",
-       4: "ERR 4 line too long"}
-AMBIGUOUS = "OK|ERR 3"   # a value within float rounding of a range bound
+ERR = {
+    1: "ERR 1 unknown command",
+    2: "ERR 2 bad argument",
+    3: "ERR 3 out of range",
+    4: "ERR 4 line too long",
+}
+AMBIGUOUS = "OK|ERR 3"  # a value within float rounding of a range bound
 
 
 class Oracle:
@@ -251,7 +299,7 @@ class Oracle:
         if not (INTEGER if kind == "i" else NUMBER).fullmatch(word):
             return ERR[2]
         v = Fraction(word.decode())
-        for bound in (lo, hi):   # float32 storage may round a value onto a bound
+        for bound in (lo, hi):  # float32 storage may round a value onto a bound
             if v != bound and abs(v - Fraction(bound)) <= Fraction(1, 10**6) * max(1, abs(bound)):
                 return AMBIGUOUS
         ok = (v >= lo if lo_inc else v > lo) and (v <= hi if hi_inc else v < hi)
@@ -305,15 +353,56 @@ class Oracle:
         return ERR[1]
 
 
-VALID_WORDS = [b"VER", b"K", b"NBAR", b"REF", b"MODE", b"VOLT", b"LIM", b"CAL", b"FILT", b"TEL",
-               b"START", b"STOP", b"HB", b"STAT", b"IDLE", b"CL", b"OL", b"V", b"TH", b"WDG",
-               b"ECHO", b"TILT", b"PING"]
+VALID_WORDS = [
+    b"VER",
+    b"K",
+    b"NBAR",
+    b"REF",
+    b"MODE",
+    b"VOLT",
+    b"LIM",
+    b"CAL",
+    b"FILT",
+    b"TEL",
+    b"START",
+    b"STOP",
+    b"HB",
+    b"STAT",
+    b"IDLE",
+    b"CL",
+    b"OL",
+    b"V",
+    b"TH",
+    b"WDG",
+    b"ECHO",
+    b"TILT",
+    b"PING",
+]
 numbers = st.one_of(
     st.integers(-20000, 20000).map(lambda i: str(i).encode()),
     st.decimals(-20, 20, allow_nan=False, allow_infinity=False, places=4).map(
-        lambda d: str(d).encode()),
-    st.sampled_from([b"0.5", b"-0.5", b"12", b"1.5", b"1", b"0", b"20", b"10000", b"18500",
-                     b"1e3", b".5", b"5.", b"-", b"+1", b"0.50000001", b"99999999999999999"]),
+        lambda d: str(d).encode()
+    ),
+    st.sampled_from(
+        [
+            b"0.5",
+            b"-0.5",
+            b"12",
+            b"1.5",
+            b"1",
+            b"0",
+            b"20",
+            b"10000",
+            b"18500",
+            b"1e3",
+            b".5",
+            b"5.",
+            b"-",
+            b"+1",
+            b"0.50000001",
+            b"99999999999999999",
+        ]
+    ),
 )
 words = st.one_of(st.sampled_from(VALID_WORDS), numbers, st.binary(max_size=6))
 word_salad = st.lists(words, min_size=1, max_size=6).map(b" ".join)
@@ -321,13 +410,12 @@ modes = st.sampled_from([b"IDLE", b"CL", b"OL", b"cl", b"FAST"])
 wellformed = st.one_of(
     st.sampled_from([b"VER", b"START", b"STOP", b"HB", b"STAT"]),
     st.tuples(st.just(b"K"), numbers, numbers, numbers, numbers).map(b" ".join),
-    st.tuples(st.sampled_from([b"NBAR", b"REF", b"VOLT", b"FILT", b"TEL"]), numbers).map(
-        b" ".join),
+    st.tuples(st.sampled_from([b"NBAR", b"REF", b"VOLT", b"FILT", b"TEL"]), numbers).map(b" ".join),
     st.tuples(st.just(b"MODE"), modes).map(b" ".join),
-    st.tuples(st.just(b"LIM"), st.sampled_from([b"V", b"TH", b"WDG", b"ECHO", b"X"]),
-              numbers).map(b" ".join),
-    st.tuples(st.just(b"CAL"), st.sampled_from([b"TILT", b"PING", b"V"]), numbers).map(
-        b" ".join),
+    st.tuples(st.just(b"LIM"), st.sampled_from([b"V", b"TH", b"WDG", b"ECHO", b"X"]), numbers).map(
+        b" ".join
+    ),
+    st.tuples(st.just(b"CAL"), st.sampled_from([b"TILT", b"PING", b"V"]), numbers).map(b" ".join),
 )
 commands = st.one_of(wellformed, word_salad)
 
@@ -350,14 +438,22 @@ def corrupted(draw):
 
 
 chunks = st.one_of(
-    wellformed, wellformed.map(lambda c: c + b"\r"), word_salad, corrupted(),
+    wellformed,
+    wellformed.map(lambda c: c + b"\r"),
+    word_salad,
+    corrupted(),
     st.binary(max_size=80),
     st.binary(min_size=41, max_size=120).map(lambda b: b.replace(b"\n", b"A")),
 )
 
 
-@settings(max_examples=FUZZ_EXAMPLES, derandomize=True, database=None, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=FUZZ_EXAMPLES,
+    derandomize=True,
+    database=None,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(parts=st.lists(chunks, min_size=1, max_size=6))
 def test_fuzz_every_line_gets_one_reply_and_bad_ones_are_counted(repl, parts):
     repl.run("Z")
@@ -365,7 +461,7 @@ def test_fuzz_every_line_gets_one_reply_and_bad_ones_are_counted(repl, parts):
     oracle = Oracle()
     replies = repl.replies(data)
     lines = data.split(b"\n")[:-1]
-    assert len(replies) == len(lines), (data, replies)   # exactly one reply per line
+    assert len(replies) == len(lines), (data, replies)  # exactly one reply per line
     for line, got in zip(lines, replies):
         want = oracle.expect(line)
         if want == AMBIGUOUS:
@@ -386,8 +482,10 @@ def test_fuzz_ran_and_was_mostly_errors(repl):
     """Runs after the fuzz test (file order); also shows the counts with ``pytest -s``."""
     if FUZZ_COUNTS["examples"] == 0:
         pytest.skip("fuzz test not run in this session")
-    print(f"\nfirmware core fuzz: {FUZZ_COUNTS['examples']} examples, {FUZZ_COUNTS['lines']} "
-          f"lines, {FUZZ_COUNTS['bytes']} bytes, {FUZZ_COUNTS['err']} ERR replies")
+    print(
+        f"\nfirmware core fuzz: {FUZZ_COUNTS['examples']} examples, {FUZZ_COUNTS['lines']} "
+        f"lines, {FUZZ_COUNTS['bytes']} bytes, {FUZZ_COUNTS['err']} ERR replies"
+    )
     assert FUZZ_COUNTS["examples"] == FUZZ_EXAMPLES
     assert 0 < FUZZ_COUNTS["err"] < FUZZ_COUNTS["lines"]
 
@@ -403,22 +501,22 @@ def arm_open_loop(core, volt="1.5", t_us=0):
 
 
 def test_watchdog_trips_within_one_period_after_250_ms(core):
-    arm_open_loop(core)                                # last valid message at t = 0
-    for k in range(1, 26):                             # up to t = 250 ms: still running
+    arm_open_loop(core)  # last valid message at t = 0
+    for k in range(1, 26):  # up to t = 250 ms: still running
         s = core.step(10_000 * k, LEVEL_ADC, GOOD_ECHO)
         assert s["duty"] == duty_of(1.5) == 32 and s["flags"] & ARMED, k
-    s = core.step(260_000, LEVEL_ADC, GOOD_ECHO)       # first period past 250 ms
+    s = core.step(260_000, LEVEL_ADC, GOOD_ECHO)  # first period past 250 ms
     assert (s["duty"], s["u"], s["fault"]) == (0, 0.0, WDG)
     assert s["flags"] & (WDG | ARMED | OL) == WDG | OL
     s = core.step(270_000, LEVEL_ADC, GOOD_ECHO)
-    assert s["duty"] == 0 and s["flags"] & WDG         # latched
+    assert s["duty"] == 0 and s["flags"] & WDG  # latched
 
 
 def test_watchdog_is_fed_by_valid_lines_only(core):
     arm_open_loop(core)
     core.run("T 200000")
-    assert core.reply("FOO") == "ERR 1 unknown command"     # does not parse: no feed
-    assert core.reply("REF 0.7") == "ERR 3 out of range"    # parses: feeds
+    assert core.reply("FOO") == "ERR 1 unknown command"  # does not parse: no feed
+    assert core.reply("REF 0.7") == "ERR 3 out of range"  # parses: feeds
     assert core.step(450_000, LEVEL_ADC, GOOD_ECHO)["fault"] == 0
     assert core.step(460_000, LEVEL_ADC, GOOD_ECHO)["fault"] == WDG
     # configurable
@@ -429,8 +527,9 @@ def test_watchdog_is_fed_by_valid_lines_only(core):
     assert core.step(1_010_000, LEVEL_ADC, GOOD_ECHO)["fault"] == WDG
 
 
-@pytest.mark.parametrize("echo, lost", [(0, True), (114, True), (115, False), (6000, False),
-                                        (6001, True), (18500, True)])
+@pytest.mark.parametrize(
+    "echo, lost", [(0, True), (114, True), (115, False), (6000, False), (6001, True), (18500, True)]
+)
 def test_ball_lost_cuts_the_motor_in_the_same_period(core, echo, lost):
     arm_open_loop(core)
     assert core.step(10_000, LEVEL_ADC, GOOD_ECHO)["duty"] == 32
@@ -448,7 +547,7 @@ def test_ball_window_follows_lim_echo(core):
 def test_angle_limit(core):
     assert core.reply("LIM TH 0.5") == "OK"
     ok_adc, bad_adc = 680, 690
-    assert abs(theta_of_adc(ok_adc)) < 0.5 < abs(theta_of_adc(bad_adc))   # 0.4806, 0.5079
+    assert abs(theta_of_adc(ok_adc)) < 0.5 < abs(theta_of_adc(bad_adc))  # 0.4806, 0.5079
     arm_open_loop(core)
     s = core.step(10_000, ok_adc, GOOD_ECHO)
     assert s["duty"] == 32 and s["fault"] == 0
@@ -480,10 +579,10 @@ def test_voltage_limit_open_and_closed_loop(core):
 
 
 def test_first_fault_wins_and_start_clears_it(core):
-    arm_open_loop(core, volt="20")                 # would trip VLIM ...
-    s = core.step(10_000, 1023, 0)                 # ... but ball lost comes first, then angle
+    arm_open_loop(core, volt="20")  # would trip VLIM ...
+    s = core.step(10_000, 1023, 0)  # ... but ball lost comes first, then angle
     assert s["fault"] == BALL and s["flags"] & 0x0F == BALL
-    assert core.reply("START") == "OK"             # clears and re-arms
+    assert core.reply("START") == "OK"  # clears and re-arms
     assert core.reply("VOLT 1") == "OK"
     s = core.step(20_000, LEVEL_ADC, GOOD_ECHO)
     assert s["flags"] & 0x0F == 0 and s["duty"] == duty_of(1.0) == 21
@@ -505,10 +604,17 @@ def test_idle_never_drives_the_motor(core):
 
 
 def test_controller_matches_the_control_law(core):
-    k = (13.9198, 3.2479, 0.6386, -0.0069)      # the vectors' gains (report Table)
+    k = (13.9198, 3.2479, 0.6386, -0.0069)  # the vectors' gains (report Table)
     nbar, ref, alpha = 13.9198, -0.05, 0.7
-    for line in (f"K {k[0]} {k[1]} {k[2]} {k[3]}", f"NBAR {nbar}", f"REF {ref}",
-                 f"FILT {alpha}", "TEL 1", "MODE CL", "START"):
+    for line in (
+        f"K {k[0]} {k[1]} {k[2]} {k[3]}",
+        f"NBAR {nbar}",
+        f"REF {ref}",
+        f"FILT {alpha}",
+        "TEL 1",
+        "MODE CL",
+        "START",
+    ):
         assert core.reply(line) == "OK"
     # a spool rolling toward the PING while the beam tilts
     echoes = [2903 - 40 * i + (7 if i % 3 == 0 else 0) for i in range(12)]
@@ -548,12 +654,12 @@ def test_velocity_restarts_at_zero_after_start(core):
     for line in ("K 0 1 0 0", "MODE CL"):
         assert core.reply(line) == "OK"
     core.step(10_000, LEVEL_ADC, 2000)
-    core.step(20_000, LEVEL_ADC, 2100)              # idle: the estimate still runs
+    core.step(20_000, LEVEL_ADC, 2100)  # idle: the estimate still runs
     assert core.reply("START") == "OK"
     s = core.step(30_000, LEVEL_ADC, 2200)
-    assert s["xd"] == 0.0 and s["u"] == 0.0          # first step after START: v = 0
+    assert s["xd"] == 0.0 and s["u"] == 0.0  # first step after START: v = 0
     s = core.step(40_000, LEVEL_ADC, 2300)
-    v = 0.5 * 100 * 0.344424e-3 / 2 * 100            # (1 - a) * dx/T, dx = 100 us of echo
+    v = 0.5 * 100 * 0.344424e-3 / 2 * 100  # (1 - a) * dx/T, dx = 100 us of echo
     assert s["xd"] == pytest.approx(v, rel=1e-5) and s["u"] == pytest.approx(-v, rel=1e-5)
 
 
@@ -561,7 +667,7 @@ def test_overrun_is_counted_and_flagged_in_the_next_frame(core):
     assert core.reply("TEL 1") == "OK"
     assert core.run("D 0") == [b"D 1"]
     core.step(0, LEVEL_ADC, GOOD_ECHO)
-    core.run("E 12000")                                  # the step ran over its period
+    core.run("E 12000")  # the step ran over its period
     assert core.run("D 10000") == [b"D 1"]
     f = decode_frame(core.step(10_000, LEVEL_ADC, GOOD_ECHO)["frame"])
     assert f["flags"] & OVR
@@ -569,7 +675,7 @@ def test_overrun_is_counted_and_flagged_in_the_next_frame(core):
     assert core.run("D 20000") == [b"D 1"]
     assert not decode_frame(core.step(20_000, LEVEL_ADC, GOOD_ECHO)["frame"])["flags"] & OVR
     core.run("E 900")
-    assert core.run("D 40001") == [b"D 1"]               # started more than a period late
+    assert core.run("D 40001") == [b"D 1"]  # started more than a period late
     assert decode_frame(core.step(40_001, LEVEL_ADC, GOOD_ECHO)["frame"])["flags"] & OVR
     core.run("E 900")
     assert core.reply("STAT") == "STAT ovr=2 maxus=12000 rxerr=0 frames=4"

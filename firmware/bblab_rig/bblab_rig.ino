@@ -109,19 +109,23 @@ static void motor_setup() {
 #endif
 }
 
-// ---- serial: replies are queued in the core and drained only as far as the UART's TX
-// buffer has room, so nothing here ever waits for the line.
-static void drain_replies() {
-  bbrig::TxQueue<128>& q = core.tx();
-  while (!q.empty()) {
-    int room = Serial.availableForWrite();
-    if (room <= 0) return;
-    const char* p;
-    uint8_t n = q.front(&p);
-    if (n > room) n = (uint8_t)room;
-    Serial.write((const uint8_t*)p, n);
-    q.pop(n);
-  }
+// ---- serial: replies and frames are queued in the core and copied to the UART's TX buffer
+// only as far as it has room (Serial.availableForWrite()), so nothing here ever waits for
+// the line. At most kDrainChunk bytes per loop pass (Serial.write takes about 6 µs a byte),
+// so a copy delays the start of a control step by about 50 µs at most.
+static const uint8_t kDrainChunk = 8;
+
+static void drain_tx() {
+  bbrig::TxQueue<bbrig::kTxQueue>& q = core.tx();
+  if (q.empty()) return;
+  int room = Serial.availableForWrite();
+  if (room <= 0) return;
+  const char* p;
+  uint8_t n = q.front(&p);
+  if (n > kDrainChunk) n = kDrainChunk;
+  if (n > room) n = (uint8_t)room;
+  Serial.write((const uint8_t*)p, n);
+  q.pop(n);
 }
 
 void setup() {
@@ -142,22 +146,17 @@ void loop() {
   wdt_reset();
   uint32_t now = micros();
   while (core.can_rx() && Serial.available() > 0) core.rx((uint8_t)Serial.read(), now);
-  drain_replies();
+  drain_tx();
 
   now = micros();
   if (!core.due(now)) return;
-  *probe_out |= probe_mask;
+  *probe_out |= probe_mask;         // the control step: sense, compute, actuate, encode
   uint16_t echo = ping_take();
   ping_trigger();
   uint16_t adc = (uint16_t)analogRead(BBLAB_TILT_ADC);
   bbrig::StepOut out;
   core.step(now, adc, echo, &out);
   motor_apply(out.duty, out.reverse);
-  // A frame goes out whole or not at all: never behind a half-sent reply, never waiting.
-  if (out.has_frame && core.tx().empty() && Serial.availableForWrite() >= bbrig::kFrameLen) {
-    Serial.write((const uint8_t*)out.frame, bbrig::kFrameLen);
-    core.frame_sent();
-  }
   core.step_done(micros() - now);
   *probe_out &= (uint8_t)~probe_mask;
 }

@@ -29,22 +29,15 @@ inline float echo_to_x(uint16_t echo_us, float ping_to_centre_m) {
   return (float)echo_us * kPingMPerUs - ping_to_centre_m;
 }
 
-// Round to nearest, halves away from zero, clamp to int16; NaN -> 0. v - trunc(v) is exact
-// in binary floating point, so no `v + 0.5f` double rounding.
+// Round to nearest, halves away from zero (lroundf), clamp to int16; NaN -> 0.
 inline int16_t round_i16(float v) {
-  if (!(v == v)) return 0;
-  if (v >= 32767.0f) return 32767;
-  if (v <= -32768.0f) return -32768;
-  int32_t t = (int32_t)v;
-  float frac = v - (float)t;
-  if (frac >= 0.5f) {
-    ++t;
-  } else if (frac <= -0.5f) {
-    --t;
+  if (!(fabsf(v) < 32767.5f)) {
+    if (!(v == v)) return 0;
+    return v > 0.0f ? (int16_t)32767 : (int16_t)-32768;
   }
-  if (t > 32767) t = 32767;
-  if (t < -32768) t = -32768;
-  return (int16_t)t;
+  long r = lroundf(v);
+  if (r < -32768L) r = -32768L;   // only v in (-32768.5, -32767.5]
+  return (int16_t)r;
 }
 
 // SI value -> wire units (see the frame table in PROTOCOL.md).

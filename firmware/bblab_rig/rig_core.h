@@ -6,9 +6,12 @@
 //   core.rx(byte, now_us);            // every received byte; replies queue in core.tx()
 //   if (core.due(now_us)) {           // fixed-rate scheduler, counts late starts
 //     core.step(now_us, adc, echo_us, &out);   // out.duty/out.reverse drive the motor
-//     ... send out.frame if out.has_frame and the UART has room, then core.frame_sent();
 //     core.step_done(duration_us);    // longest step, overruns
 //   }
+//   drain core.tx() into the UART as far as it has room: replies and frames, in order.
+//
+// Replies and telemetry frames share one byte queue, so a frame can never land inside a
+// half-sent reply; a frame that does not fit the queue whole is skipped (its seq is used).
 //
 // Protocol: firmware/PROTOCOL.md (version 1).
 #ifndef BBLAB_RIG_CORE_H
@@ -63,7 +66,7 @@ struct Stats {
   uint32_t ovr;      // loop overruns
   uint32_t maxus;    // longest control step, µs
   uint32_t rxerr;    // lines answered ERR
-  uint32_t frames;   // frames sent
+  uint32_t frames;   // frames sent (queued whole for the UART)
 };
 
 // What one control step decided.
@@ -73,9 +76,13 @@ struct StepOut {
   float u;            // voltage applied, V (0 when off)
   uint8_t flags;      // status bits of this step
   uint8_t fault;      // the fault flag that tripped in this step, or 0
-  bool has_frame;     // a telemetry frame is due: frame[0..kFrameLen)
+  bool has_frame;     // a telemetry frame was due: frame[0..kFrameLen)
+  bool frame_queued;  // ... and went into tx() (false: skipped, no room)
   const char* frame;  // points into the core; valid until the next step
 };
+
+// Reply/frame queue: a frame (54) plus the longest reply (72), with room to spare.
+const uint8_t kTxQueue = 160;
 
 class Core {
  public:
@@ -126,8 +133,8 @@ class Core {
   // True when the reply queue has room for the longest reply (back-pressure for the UART).
   bool can_rx() const { return tx_.space() >= kMaxReply; }
 
-  // Queued reply bytes, for the caller to drain (front()/pop()).
-  TxQueue<128>& tx() { return tx_; }
+  // Queued reply and frame bytes, for the caller to drain (front()/pop()).
+  TxQueue<kTxQueue>& tx() { return tx_; }
 
   // ---- control side -----------------------------------------------------------------
 
@@ -189,6 +196,7 @@ class Core {
     out->flags = flags();
 
     out->has_frame = false;
+    out->frame_queued = false;
     out->frame = frame_;
     if (s_.tel_n != 0 && ++tel_count_ >= s_.tel_n) {
       tel_count_ = 0;
@@ -199,20 +207,22 @@ class Core {
       f.echo_us = echo_us;
       f.xm = wire_x(x_m);
       f.thm = wire_th(th_m);
-      f.x = wire_x(est_.x);
+      // x^ and theta^ are the measurements here; skip converting the same float twice.
+      f.x = (est_.x == x_m) ? f.xm : wire_x(est_.x);
       f.xd = wire_xd(est_.xd);
-      f.th = wire_th(est_.th);
+      f.th = (est_.th == th_m) ? f.thm : wire_th(est_.th);
       f.thd = wire_thd(est_.thd);
       f.u = wire_u(u);
       f.flags = out->flags;
       encode_frame(f, frame_);
       out->has_frame = true;
       ovr_pending_ = false;   // reported in this frame
+      if (tx_.push(frame_, kFrameLen)) {
+        out->frame_queued = true;
+        ++stats_.frames;
+      }
     }
   }
-
-  // The caller sent the step's frame (it may skip one that would not fit the UART).
-  void frame_sent() { ++stats_.frames; }
 
   // The step that began at the last due() took duration_us in all.
   void step_done(uint32_t duration_us) {
@@ -340,7 +350,7 @@ class Core {
   Settings s_;
   Stats stats_;
   LineReader lines_;
-  TxQueue<128> tx_;
+  TxQueue<kTxQueue> tx_;
   Estimator est_;
   char frame_[kFrameLen];
   uint32_t last_rx_us_;

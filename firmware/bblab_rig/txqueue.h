@@ -3,6 +3,7 @@
 #define BBLAB_TXQUEUE_H
 
 #include <stdint.h>
+#include <string.h>
 
 namespace bbrig {
 
@@ -18,13 +19,15 @@ class TxQueue {
   void clear() { head_ = count_ = 0; }
 
   // Append n bytes; all or nothing. Returns false (and appends nothing) if they don't fit.
+  // Indices wrap by comparison, not %: a modulo by a non-power of two is a division on the AVR.
   bool push(const char* s, uint8_t n) {
     if (n > space()) return false;
-    for (uint8_t k = 0; k < n; ++k) {
-      uint16_t at = (uint16_t)head_ + count_;
-      buf_[at % N] = s[k];
-      ++count_;
-    }
+    uint8_t at = (uint8_t)(N - head_ > count_ ? head_ + count_ : count_ - (N - head_));
+    uint8_t first = (uint8_t)(N - at);         // room before the end of the buffer
+    if (first > n) first = n;
+    memcpy(buf_ + at, s, first);
+    memcpy(buf_, s + first, (size_t)(n - first));
+    count_ = (uint8_t)(count_ + n);
     return true;
   }
 
@@ -38,7 +41,8 @@ class TxQueue {
   // Drop n bytes from the front (n <= size()).
   void pop(uint8_t n) {
     if (n > count_) n = count_;
-    head_ = (uint8_t)(((uint16_t)head_ + n) % N);
+    uint8_t run = (uint8_t)(N - head_);
+    head_ = (uint8_t)(n < run ? head_ + n : n - run);
     count_ = (uint8_t)(count_ - n);
   }
 

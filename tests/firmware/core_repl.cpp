@@ -7,7 +7,7 @@
 //   X <hex>             feed raw bytes (hex pairs) at the current time -> R <reply> per reply
 //   T <now_us>          set the board time used by L and X
 //   S <now> <adc> <echo>  one control step                          -> S duty=.. rev=.. u=..
-//                       flags=.. fault=.. xm=.. thm=.. x=.. xd=.. th=.. thd=..  (+ F <frame>)
+//                       flags=.. fault=.. x=.. xd=.. th=.. thd=..  (+ F <frame> if one was sent)
 //   D <now_us>          scheduler: is a step due?                    -> D 0|1
 //   E <duration_us>     the step took this long
 //   C <hex>             CRC-8 of the bytes                           -> C <decimal>
@@ -29,7 +29,7 @@ static Core core;
 static uint32_t now_us = 0;
 
 static void drain_replies() {
-  TxQueue<128>& q = core.tx();
+  TxQueue<kTxQueue>& q = core.tx();
   while (!q.empty()) {
     const char* p;
     uint8_t n = q.front(&p);
@@ -96,10 +96,9 @@ int main() {
         printf("S duty=%u rev=%d u=%.9g flags=%u fault=%u x=%.9g xd=%.9g th=%.9g thd=%.9g\n",
                o.duty, o.reverse ? 1 : 0, (double)o.u, o.flags, o.fault, (double)e.x,
                (double)e.xd, (double)e.th, (double)e.thd);
-        if (o.has_frame) {
+        if (o.frame_queued) {   // the queue holds only this frame: replies went out already
           fputs("F ", stdout);
-          fwrite(o.frame, 1, kFrameLen, stdout);
-          core.frame_sent();
+          drain_replies();
         }
         break;
       }

@@ -34,7 +34,7 @@ static const char* send(Core& c, const char* line, uint32_t now = 0) {
   for (size_t i = 0; i < n; ++i) c.rx((uint8_t)line[i], now);
   c.rx('\n', now);
   size_t k = 0;
-  TxQueue<128>& q = c.tx();
+  TxQueue<kTxQueue>& q = c.tx();
   while (!q.empty()) {
     const char* p;
     uint8_t m = q.front(&p);
@@ -52,6 +52,14 @@ static void test_crc() {
   CHECK(crc8((const uint8_t*)s, 9) == 0xF4);   // CRC-8/SMBUS check value
   CHECK(crc8((const uint8_t*)"", 0) == 0x00);
   CHECK(crc8_update(0, 0x80) == 0x89);         // worked by hand, bit by bit
+  for (unsigned crc = 0; crc < 256; ++crc) {   // the nibble table equals the bitwise CRC
+    for (unsigned b = 0; b < 256; ++b) {
+      if (crc8_update((uint8_t)crc, (uint8_t)b) != crc8_update_bitwise((uint8_t)crc, (uint8_t)b)) {
+        CHECK(false);
+        crc = b = 256;
+      }
+    }
+  }
 }
 
 static void test_hex_and_rounding() {
@@ -68,6 +76,10 @@ static void test_hex_and_rounding() {
   CHECK(round_i16(40000.0f) == 32767);
   CHECK(round_i16(-40000.0f) == -32768);
   CHECK(round_i16(NAN) == 0);
+  CHECK(round_i16(INFINITY) == 32767 && round_i16(-INFINITY) == -32768);
+  CHECK(round_i16(32767.49f) == 32767 && round_i16(-32767.5f) == -32768);
+  CHECK(round_i16(-32768.4f) == -32768 && round_i16(-32768.6f) == -32768);
+  CHECK(round_i16(32767.5f) == 32767);
   CHECK(wire_u(-12.0f) == -12000);
   CHECK(wire_thd(-0.005f) == -5);
 }
@@ -233,16 +245,23 @@ static void test_telemetry_seq_and_skips() {
   CHECK(strcmp(send(c, "TEL 2"), "OK") == 0);
   StepOut o;
   c.step(0, 491, 1742, &o);
-  CHECK(!o.has_frame);
+  CHECK(!o.has_frame && !o.frame_queued);
   c.step(10000, 491, 1742, &o);
-  CHECK(o.has_frame && memcmp(o.frame, "T0000", 5) == 0 && o.frame[kFrameLen - 1] == '\n');
-  // not sent (e.g. UART full): seq still advances
+  CHECK(o.has_frame && o.frame_queued && memcmp(o.frame, "T0000", 5) == 0);
+  CHECK(o.frame[kFrameLen - 1] == '\n' && c.tx().size() == kFrameLen);
+  // the queue is too full for another whole frame: it is skipped, but seq still advances
+  char junk[kTxQueue] = {0};
+  CHECK(c.tx().push(junk, (uint8_t)(kTxQueue - kFrameLen - kFrameLen + 1)));
   c.step(20000, 491, 1742, &o);
   c.step(30000, 491, 1742, &o);
-  CHECK(o.has_frame && memcmp(o.frame, "T0001", 5) == 0);
-  c.frame_sent();
-  CHECK(c.stats().frames == 1);
-  CHECK(strcmp(send(c, "STAT"), "STAT ovr=0 maxus=0 rxerr=0 frames=1") == 0);
+  CHECK(o.has_frame && !o.frame_queued && memcmp(o.frame, "T0001", 5) == 0);
+  CHECK(c.tx().size() == kTxQueue - kFrameLen + 1);   // unchanged: nothing partial went in
+  c.tx().clear();
+  c.step(40000, 491, 1742, &o);
+  c.step(50000, 491, 1742, &o);
+  CHECK(o.frame_queued && memcmp(o.frame, "T0002", 5) == 0);
+  c.tx().clear();
+  CHECK(strcmp(send(c, "STAT"), "STAT ovr=0 maxus=0 rxerr=0 frames=2") == 0);
   // the frame carries its own CRC
   CHECK(o.frame[kFrameLen - 4] == '*');
   char hex[3] = {o.frame[kFrameLen - 3], o.frame[kFrameLen - 2], 0};
