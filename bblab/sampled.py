@@ -97,6 +97,7 @@ def sampled_loop(
     delay=False,
     observer=None,
     integral_gain=0.0,
+    sysd=None,
 ):
     """The closed loop sampled at the loop rate, with a ZOH plant and true-state feedback
     or the firmware's filtered-difference velocities, and its spectral radius.
@@ -125,6 +126,8 @@ def sampled_loop(
         A ``kind="discrete"`` observer at the same rate (required for ``"observer"``).
     integral_gain : float
         Ki (V per m·s); z[k+1] = z[k] + T·(r[k] − x[k]).
+    sysd : control.StateSpace, optional
+        ``discretize(sys, rate_hz)`` if already computed (saves time in a live slider).
 
     Returns
     -------
@@ -154,7 +157,10 @@ def sampled_loop(
         )
     if not (0.0 <= alpha < 1.0):
         raise ValueError(f"alpha = {alpha!r} is out of range; allowed: 0 <= alpha < 1")
-    sysd = discretize(sys, rate_hz)
+    if sysd is None:
+        sysd = discretize(sys, rate_hz)
+    elif abs(sysd.dt - 1.0 / rate_hz) > 1e-12:
+        raise ValueError(f"sysd has dt = {sysd.dt} s; allowed: 1/rate_hz = {1.0 / rate_hz} s")
     T = 1.0 / rate_hz
     K = np.asarray(K, dtype=float).reshape(-1)
     if K.size != 4:

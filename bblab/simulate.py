@@ -49,6 +49,18 @@ def _linear(params, variant):
     return _model.linear(params, variant)
 
 
+def _zoh(params, variant, rate_hz):
+    """The ZOH plant at a rate, cached like :func:`_linear`."""
+    if params is None or isinstance(params, str):
+        key = ("zoh", params, variant, float(rate_hz))
+        if key not in _LINEAR_CACHE:
+            from .design import discretize
+
+            _LINEAR_CACHE[key] = discretize(_linear(params, variant), rate_hz)
+        return _LINEAR_CACHE[key]
+    return None
+
+
 def plant_coefficients(params=None, variant="published", *, load=False, centripetal=True):
     """The plant's coefficients as a dict of floats: a, c, p, b, lam (see :mod:`bblab.model`).
 
@@ -879,6 +891,7 @@ def _exact(K, Nbar, blocks, rate_hz, t, r, x0, params, variant, observer):
         delay=blocks.delay,
         observer=observer,
         integral_gain=blocks.integral_gain,
+        sysd=_zoh(params, variant, rate_hz),
     )
     A, B = loop.A, loop.B
     N = t.size
