@@ -128,7 +128,7 @@ def bench_agreement(d):
 
 
 def bench_slider(d, repeat=200):
-    simulate(d, duration_s=3.0).metrics
+    _ = simulate(d, duration_s=3.0).metrics  # warm-up
     rng = np.random.default_rng(0)
     Ks = d.K * (1 + 0.05 * rng.standard_normal((repeat, 4)))
     it = iter(Ks)
