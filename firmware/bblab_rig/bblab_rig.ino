@@ -17,7 +17,11 @@ static bbrig::Core core;
 // Timed without blocking: Timer1 runs free at 0.5 µs per tick and the pin-change interrupt
 // stamps both edges. The echo of the trigger sent at step k is used at step k+1.
 enum PingState : uint8_t { kPingIdle, kPingWaitRise, kPingWaitFall, kPingDone };
+// The PING holds its line low for about 750 µs after a trigger before the echo starts; an
+// edge earlier than this (the line settling after we release it) is not an echo.
+static const uint16_t kPingHoldoffTicks = 2 * 200;   // 200 µs in 0.5 µs ticks
 static volatile uint8_t ping_state = kPingIdle;
+static volatile uint16_t ping_trigger_ticks;
 static volatile uint16_t ping_rise_ticks;
 static volatile uint16_t ping_width_ticks;
 static volatile uint8_t* ping_in;    // PINx of the PING pin
@@ -37,7 +41,7 @@ ISR(PCINT1_vect)
 {
   uint16_t t = TCNT1;
   if (*ping_in & ping_mask) {
-    if (ping_state == kPingWaitRise) {
+    if (ping_state == kPingWaitRise && (uint16_t)(t - ping_trigger_ticks) >= kPingHoldoffTicks) {
       ping_rise_ticks = t;
       ping_state = kPingWaitFall;
     }
@@ -73,6 +77,7 @@ static void ping_trigger() {
   *ping_ddr &= (uint8_t)~ping_mask; // release: input, no pull-up; the PING drives it now
   PCIFR = _BV(digitalPinToPCICRbit(BBLAB_PIN_PING));
   *msk |= ping_mask;
+  ping_trigger_ticks = TCNT1;
   ping_state = kPingWaitRise;
   SREG = sreg;
 }
@@ -129,6 +134,8 @@ static void drain_tx() {
 }
 
 void setup() {
+  MCUSR &= (uint8_t)~_BV(WDRF);     // after a watchdog reset without a bootloader, the
+  wdt_disable();                    // watchdog would otherwise stay on at 16 ms
   motor_setup();                    // motor off first
   pinMode(BBLAB_PIN_PROBE, OUTPUT);
   probe_out = portOutputRegister(digitalPinToPort(BBLAB_PIN_PROBE));
