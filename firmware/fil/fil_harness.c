@@ -1,0 +1,907 @@
+/*
+ * fil_harness.c - firmware-in-the-loop: run the rig's compiled Uno sketch in simavr, in
+ * lockstep with a plant model that drives it over stdin/stdout.
+ *
+ *   fil_harness [options] bblab_rig.elf
+ *
+ * The AVR (ATmega328P, 16 MHz, VCC = AVCC = AREF = 5000 mV) runs the unmodified .elf.
+ * Its UART0 is bridged to a pseudo-terminal with libsimavrparts' uart_pty; the harness
+ * prints the pty it got ("PTY /dev/pts/N") and a host (bblab.rig.Rig) talks to the sketch
+ * there, byte for byte as to a real Uno. The plant talks to the harness on stdin/stdout in
+ * short text lines (firmware/fil/README.md has the full reference):
+ *
+ *   S <tilt_mV> <echo_us> <n_us>  set the sensor inputs, advance the AVR n_us µs
+ *                                 -> P <duty> <dir> <cycle> <rx> <tx> <trig>
+ *   W <hex>                       queue host bytes on the simulated wire   -> OK
+ *   Q                             counters and timing measurements        -> Q k=v ...
+ *   Z                             zero the timing measurements             -> OK
+ *   X                             exit                                     -> BYE
+ *
+ * Inputs: the tilt sensor's output (mV) goes to the ADC channel of --tilt; the PING))) is
+ * simulated on --ping: when the sketch ends its trigger pulse, the harness waits the
+ * datasheet's hold-off (750 µs) and then drives an echo pulse of the width last given by S
+ * (0 = no echo). Outputs: the motor PWM duty is read from the timer registers (simavr 1.6
+ * raises no PWM event for Arduino's phase-correct Timer2 on pins 3 and 11): the COMx1 bit
+ * of TCCRxA selects OCRx, otherwise the pin's PORT bit gives 0 or 255. The direction is
+ * the --dir pin's PORT bit.
+ *
+ * Determinism: nothing in the AVR depends on the wall clock. Host bytes, from the pty or
+ * from W, enter a queue and go onto the simulated wire one byte per 10 bit times (the
+ * configured baud) from a cycle timer on the simulation thread; the pty thread never
+ * touches the AVR. A run driven only by S and W is bit-for-bit repeatable.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <getopt.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <fcntl.h>
+#include <sys/inotify.h>
+#include <termios.h>
+#include <unistd.h>
+
+#include "avr_adc.h"
+#include "avr_extint.h"
+#include "avr_ioport.h"
+#include "avr_uart.h"
+#include "sim_avr.h"
+#include "sim_cycle_timers.h"
+#include "sim_elf.h"
+#include "sim_irq.h"
+#include "uart_pty.h"
+
+#define HARNESS_VERSION "1"
+
+/* Default pins: the reference sketch's own header (firmware/bblab_rig/pins.h, found with
+ * -I../bblab_rig), so harness and sketch agree; the command-line options override them. */
+#if defined(__has_include)
+#if __has_include("pins.h")
+#include "pins.h"
+#endif
+#endif
+#ifndef BBLAB_PIN_PWM
+#define BBLAB_PIN_PWM 3
+#define BBLAB_PIN_DIR 12
+#define BBLAB_PIN_BRAKE 9
+#define BBLAB_PIN_PING 7
+#define BBLAB_TILT_ADC 2
+#define BBLAB_PIN_PROBE 6
+#define BBLAB_BAUD 115200
+#endif
+
+/* ---- configuration ------------------------------------------------------------------ */
+
+static struct {
+	const char *elf;
+	const char *mcu;
+	uint32_t freq;          /* Hz */
+	int tilt_ch;            /* ADC channel of the tilt sensor (A2 -> 2) */
+	int ping_pin;           /* Arduino digital pin of the PING))) SIG line */
+	int pwm_pin;            /* Arduino pin of the motor PWM */
+	int dir_pin;            /* Arduino pin of the motor direction */
+	int brake_pin;          /* Arduino pin of the motor brake (-1: none); high = motor off */
+	int probe_pin;          /* Arduino pin the sketch holds high during a control step (-1) */
+	uint32_t holdoff_us;    /* PING trigger end -> echo start, µs */
+	uint32_t baud;          /* simulated wire speed, for pacing host bytes */
+	const char *step_symbol;/* function whose every call is timed (NULL: none) */
+	int tap;                /* echo AVR TX bytes as "X <hex>" lines before each reply */
+	int no_pty;             /* no uart_pty (tests of the harness alone) */
+	int profile;            /* histogram of cycles per instruction address inside the probe */
+	int no_reset_on_open;   /* do not reset the AVR when a host opens the pty */
+} cfg = {
+	.mcu = "atmega328p", .freq = 16000000, .tilt_ch = BBLAB_TILT_ADC, .ping_pin = BBLAB_PIN_PING,
+	.pwm_pin = BBLAB_PIN_PWM, .dir_pin = BBLAB_PIN_DIR, .brake_pin = BBLAB_PIN_BRAKE,
+	.probe_pin = BBLAB_PIN_PROBE, .holdoff_us = 750, .baud = BBLAB_BAUD,
+};
+
+static avr_t *avr;
+/* Cycles since the harness started, across resets (simavr may restart avr->cycle at 0). */
+static avr_cycle_count_t cycle_base;
+#define NOW() (cycle_base + avr->cycle)
+static FILE *out;                /* the protocol channel (the original stdout) */
+
+static void die(const char *fmt, ...)
+{
+	va_list ap;
+	va_start(ap, fmt);
+	fprintf(stderr, "fil_harness: ");
+	vfprintf(stderr, fmt, ap);
+	fprintf(stderr, "\n");
+	va_end(ap);
+	if (out) {
+		fprintf(out, "ERR fatal\n");
+		fflush(out);
+	}
+	exit(1);
+}
+
+/* ---- Arduino Uno pin map (ATmega328P data-space addresses) -------------------------- */
+
+typedef struct {
+	char port;              /* 'B', 'C', 'D' */
+	uint8_t bit;
+	uint16_t r_pin, r_ddr, r_port;
+} pin_t;
+
+static int uno_pin(int n, pin_t *p)
+{
+	if (n >= 0 && n <= 7) {
+		*p = (pin_t){'D', (uint8_t)n, 0x29, 0x2A, 0x2B};
+	} else if (n >= 8 && n <= 13) {
+		*p = (pin_t){'B', (uint8_t)(n - 8), 0x23, 0x24, 0x25};
+	} else if (n >= 14 && n <= 19) {
+		*p = (pin_t){'C', (uint8_t)(n - 14), 0x26, 0x27, 0x28};
+	} else {
+		return -1;
+	}
+	return 0;
+}
+
+/* PWM-capable pins: TCCRxA address, its COMx1 bit, OCRx (low byte) address. */
+typedef struct {
+	int pin;
+	uint16_t r_tccra;
+	uint8_t com1;
+	uint16_t r_ocr;
+} pwm_t;
+
+static const pwm_t uno_pwm[] = {
+	{3, 0xB0, 1 << 5, 0xB4},    /* OC2B: TCCR2A COM2B1, OCR2B */
+	{11, 0xB0, 1 << 7, 0xB3},   /* OC2A: TCCR2A COM2A1, OCR2A */
+	{5, 0x44, 1 << 5, 0x48},    /* OC0B: TCCR0A COM0B1, OCR0B */
+	{6, 0x44, 1 << 7, 0x47},    /* OC0A: TCCR0A COM0A1, OCR0A */
+	{9, 0x80, 1 << 7, 0x88},    /* OC1A: TCCR1A COM1A1, OCR1AL (8-bit PWM) */
+	{10, 0x80, 1 << 5, 0x8A},   /* OC1B: TCCR1A COM1B1, OCR1BL */
+};
+
+static pin_t ping, pwm_p, dir_p, brake_p;
+static const pwm_t *pwm_timer;   /* NULL: the PWM pin is driven as a digital pin */
+
+static int port_bit(const pin_t *p) { return (avr->data[p->r_port] >> p->bit) & 1; }
+
+static int read_duty(void)
+{
+	if (cfg.brake_pin >= 0 && port_bit(&brake_p))
+		return 0;
+	if (pwm_timer && (avr->data[pwm_timer->r_tccra] & pwm_timer->com1))
+		return avr->data[pwm_timer->r_ocr];
+	if (!((avr->data[pwm_p.r_ddr] >> pwm_p.bit) & 1))
+		return 0;   /* an input pin drives nothing */
+	return port_bit(&pwm_p) ? 255 : 0;
+}
+
+/* ---- host bytes: queue filled by the pty thread and by W, drained on the sim thread -- */
+
+#define RXQ_SIZE 65536
+static struct {
+	pthread_mutex_t lock;
+	uint8_t buf[RXQ_SIZE];
+	uint32_t head, count;
+	uint64_t dropped;
+} rxq = {.lock = PTHREAD_MUTEX_INITIALIZER};
+
+static void rxq_push(uint8_t b)
+{
+	pthread_mutex_lock(&rxq.lock);
+	if (rxq.count < RXQ_SIZE) {
+		rxq.buf[(rxq.head + rxq.count) % RXQ_SIZE] = b;
+		rxq.count++;
+	} else {
+		rxq.dropped++;
+	}
+	pthread_mutex_unlock(&rxq.lock);
+}
+
+static int rxq_pop(uint8_t *b)
+{
+	int ok = 0;
+	pthread_mutex_lock(&rxq.lock);
+	if (rxq.count) {
+		*b = rxq.buf[rxq.head];
+		rxq.head = (rxq.head + 1) % RXQ_SIZE;
+		rxq.count--;
+		ok = 1;
+	}
+	pthread_mutex_unlock(&rxq.lock);
+	return ok;
+}
+
+static uart_pty_t pty;
+static avr_irq_t *uart_in;       /* UART0 receive input */
+static int uart_xon = 1;         /* the AVR's receive FIFO has room */
+static avr_cycle_count_t byte_cycles;
+static uint64_t rx_bytes, tx_bytes;
+static avr_cycle_count_t last_rx_cycle;
+
+/* Called by uart_pty (on its thread, or on ours from its xon hook) for each byte the host
+ * wrote to the pty. Only queue it: the AVR is not thread-safe. */
+static void pty_byte_hook(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+	(void)irq;
+	(void)param;
+	rxq_push((uint8_t)value);
+}
+
+static void uart_xon_hook(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+	(void)irq;
+	(void)value;
+	(void)param;
+	uart_xon = 1;
+}
+
+static void uart_xoff_hook(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+	(void)irq;
+	(void)param;
+	if (value)
+		uart_xon = 0;
+}
+
+/* The simulated wire: one host byte per 10 bit times, and only once the sketch has
+ * enabled its receiver (bytes sent earlier wait, as if the host had waited for READY). */
+static avr_cycle_count_t wire_timer(struct avr_t *a, avr_cycle_count_t when, void *param)
+{
+	(void)param;
+	int rxen = (a->data[0xC1] >> 4) & 1;   /* UCSR0B.RXEN0 */
+	uint8_t b;
+	if (rxen && uart_xon && rxq_pop(&b)) {
+		avr_raise_irq(uart_in, b);
+		rx_bytes++;
+		last_rx_cycle = cycle_base + a->cycle;
+	}
+	return when + byte_cycles;
+}
+
+/* ---- AVR -> host bytes: counted, optionally tapped, and timed against the trigger --- */
+
+#define TAP_MAX 4096
+static uint8_t tap_buf[TAP_MAX];
+static size_t tap_len;
+static uint8_t tx_prev = '\n';   /* the byte sent before this one */
+
+/* ---- timing measurements ------------------------------------------------------------ */
+
+typedef struct {
+	uint64_t n, sum, max, last;
+} stat_t;
+
+static void stat_add(stat_t *s, uint64_t v)
+{
+	s->n++;
+	s->sum += v;
+	s->last = v;
+	if (v > s->max)
+		s->max = v;
+}
+
+static stat_t st_trig_tx;        /* PING trigger -> first byte of the next frame ('T') */
+static stat_t st_sym;            /* cycles inside --step-symbol, per call */
+static stat_t st_period;         /* cycles between successive PING triggers */
+static stat_t st_probe;          /* cycles the probe pin is high (one control step) */
+static avr_cycle_count_t z_cycle;/* cycle of the last Z */
+
+static struct {
+	uint32_t addr;          /* byte address of the function, 0: not profiling */
+	int inside;
+	uint16_t sp;
+	avr_cycle_count_t start;
+} prof;
+
+static void uart_out_hook(struct avr_irq_t *irq, uint32_t value, void *param);
+
+/* ---- the PING))) -------------------------------------------------------------------- */
+
+static struct {
+	uint32_t echo_us;       /* width of the next echo, µs (0: none) */
+	int driving;            /* the harness is raising the pin (ignore our own edges) */
+	int trig_high;          /* the sketch drives the trigger high */
+	int busy;               /* an echo is scheduled or in progress */
+	uint32_t cur_echo_us;
+	avr_cycle_count_t trig_cycle;
+	int awaiting_frame;
+	uint64_t triggers, echoes, ignored;
+	avr_irq_t *irq;
+} pg;
+
+static void ping_drive(int level)
+{
+	pg.driving = 1;
+	avr_raise_irq(pg.irq, level);
+	pg.driving = 0;
+}
+
+static avr_cycle_count_t echo_end(struct avr_t *a, avr_cycle_count_t when, void *param)
+{
+	(void)a;
+	(void)when;
+	(void)param;
+	ping_drive(0);
+	pg.busy = 0;
+	return 0;
+}
+
+static avr_cycle_count_t echo_start(struct avr_t *a, avr_cycle_count_t when, void *param)
+{
+	(void)when;
+	(void)param;
+	if (pg.cur_echo_us == 0) {      /* nothing in range: no pulse at all */
+		pg.busy = 0;
+		return 0;
+	}
+	ping_drive(1);
+	pg.echoes++;
+	avr_cycle_timer_register_usec(a, pg.cur_echo_us, echo_end, NULL);
+	return 0;
+}
+
+/* Every level the sketch puts on the SIG pin (PORT write, pull-up, DDR change) arrives
+ * here, filtered to changes. High then low is a trigger pulse; the PING fires on its end. */
+static void ping_pin_hook(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+	(void)irq;
+	(void)param;
+	if (pg.driving)
+		return;
+	if (value && !pg.trig_high) {               /* trigger pulse starts */
+		pg.trig_high = 1;
+		if (pg.triggers)
+			stat_add(&st_period, NOW() - pg.trig_cycle);
+		pg.trig_cycle = NOW();
+		pg.awaiting_frame = 1;
+	} else if (!value && pg.trig_high) {        /* trigger pulse ends: the PING fires */
+		pg.trig_high = 0;
+		pg.triggers++;
+		if (pg.busy) {
+			pg.ignored++;                       /* still answering the previous one */
+			return;
+		}
+		pg.busy = 1;
+		pg.cur_echo_us = pg.echo_us;
+		avr_cycle_timer_register_usec(avr, cfg.holdoff_us, echo_start, NULL);
+	}
+}
+
+/* The timing probe: the sketch holds it high for the whole control step. */
+static struct {
+	int high;
+	avr_cycle_count_t rise;
+} probe;
+
+/* --profile: cycles spent at each flash word while the probe is high (a control step). */
+#define FLASH_WORDS 16384
+static uint32_t *hist;
+static elf_firmware_t fw;
+
+static void probe_pin_hook(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+	(void)irq;
+	(void)param;
+	if (value && !probe.high) {
+		probe.high = 1;
+		probe.rise = NOW();
+	} else if (!value && probe.high) {
+		probe.high = 0;
+		stat_add(&st_probe, NOW() - probe.rise);
+	}
+}
+
+static void uart_out_hook(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+	(void)irq;
+	(void)param;
+	tx_bytes++;
+	if (cfg.tap && tap_len < TAP_MAX)
+		tap_buf[tap_len++] = (uint8_t)value;
+	if (pg.awaiting_frame && value == 'T' && tx_prev == '\n') {   /* a frame starts a line */
+		pg.awaiting_frame = 0;
+		stat_add(&st_trig_tx, NOW() - pg.trig_cycle);
+	}
+	tx_prev = (uint8_t)value;
+}
+
+/* ---- running ------------------------------------------------------------------------ */
+
+static void run_until(avr_cycle_count_t target)
+{
+	while (NOW() < target) {
+		avr_flashaddr_t pc = avr->pc;
+		avr_cycle_count_t before = avr->cycle;
+		int state = avr_run(avr);
+		if (hist && probe.high && pc / 2 < FLASH_WORDS)
+			hist[pc / 2] += (uint32_t)(avr->cycle - before);
+		if (state == cpu_Done || state == cpu_Crashed)
+			die("the AVR stopped (state %d) at cycle %llu, pc 0x%04x", state,
+			    (unsigned long long)NOW(), avr->pc);
+		if (prof.addr) {
+			uint16_t sp = (uint16_t)(avr->data[R_SPL] | (avr->data[R_SPH] << 8));
+			if (!prof.inside) {
+				if (avr->pc == prof.addr) {
+					prof.inside = 1;
+					prof.sp = sp;
+					prof.start = NOW();
+				}
+			} else if (sp > prof.sp) {          /* returned */
+				prof.inside = 0;
+				stat_add(&st_sym, NOW() - prof.start);
+			}
+		}
+	}
+}
+
+/* The sketch never sleeps, but if it does, advance simulated time only (simavr's default
+ * would usleep() the wall clock). */
+static void no_wall_sleep(avr_t *a, avr_cycle_count_t how_long)
+{
+	(void)a;
+	(void)how_long;
+}
+
+static void find_step_symbol(elf_firmware_t *f)
+{
+	if (!cfg.step_symbol)
+		return;
+	const avr_symbol_t *hit = NULL;
+	int nhit = 0;
+	for (uint32_t i = 0; i < f->symbolcount; i++) {
+		const avr_symbol_t *s = f->symbol[i];
+		if (strcmp(s->symbol, cfg.step_symbol) == 0) {
+			hit = s;
+			nhit = 1;
+			break;
+		}
+		if (strstr(s->symbol, cfg.step_symbol)) {
+			if (!hit || s->addr != hit->addr)
+				nhit++;
+			hit = s;
+		}
+	}
+	if (nhit == 1 && hit->addr < 0x10000) {
+		prof.addr = hit->addr;
+		fprintf(stderr, "fil_harness: timing %s at 0x%04x\n", hit->symbol, hit->addr);
+	} else {
+		fprintf(stderr, "fil_harness: step symbol '%s' %s; symbol timing off\n",
+		        cfg.step_symbol, nhit ? "is ambiguous" : "not found");
+	}
+}
+
+/* What a reset of the AVR (and its IO modules) undoes; run after load and every reset. */
+static void after_reset(void)
+{
+	/* INT0/INT1 (pins 2, 3): without this simavr re-raises a low-level interrupt on every
+	 * instruction while the pin is low, about 3x slower. */
+	avr_extint_set_strict_lvl_trig(avr, 0, 0);
+	avr_extint_set_strict_lvl_trig(avr, 1, 0);
+	/* no console echo of the UART, and no usleep() when the sketch polls it */
+	uint32_t flags = 0;
+	avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+	flags &= ~(uint32_t)(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);
+	avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+	avr_cycle_timer_cancel(avr, wire_timer, NULL);
+	avr_cycle_timer_register(avr, byte_cycles, wire_timer, NULL);
+}
+
+/* Reset the board, as the Uno's DTR auto-reset does when a host opens the port: host bytes
+ * in flight are lost, the PING goes quiet, and the sketch boots and prints READY again. */
+static uint64_t resets;
+
+static void board_reset(void)
+{
+	avr_cycle_count_t before = NOW();
+	avr_cycle_timer_cancel(avr, echo_start, NULL);
+	avr_cycle_timer_cancel(avr, echo_end, NULL);
+	if (pg.irq->value)
+		ping_drive(0);
+	pg.busy = pg.trig_high = pg.awaiting_frame = 0;
+	probe.high = 0;
+	prof.inside = 0;
+	pthread_mutex_lock(&rxq.lock);
+	rxq.count = 0;
+	pthread_mutex_unlock(&rxq.lock);
+	avr_reset(avr);
+	if (avr->cycle < before - cycle_base)   /* this simavr restarts its cycle count */
+		cycle_base = before - avr->cycle;
+	uart_xon = 1;
+	tx_prev = '\n';
+	after_reset();
+	resets++;
+}
+
+/* The host side of the pty. A host opening /dev/pts/N shows up as an IN_OPEN event on the
+ * node, its close as IN_CLOSE_*. While no host has it open, the AVR's output is dropped (as
+ * a USB serial port with nobody listening drops it), so a host never reads a stale READY;
+ * when the first host opens it, the AVR is reset, as the Uno's DTR auto-reset does. */
+static int open_watch = -1;
+static int slave_fd = -1;        /* our own handle on the slave, to flush what it holds */
+static int hosts;                /* hosts that have the pty open */
+static avr_irq_t *uart_out_irq;
+
+static void host_attach(int attach)
+{
+	if (attach) {
+		tcflush(slave_fd, TCIFLUSH);
+		avr_connect_irq(uart_out_irq, pty.irq + IRQ_UART_PTY_BYTE_IN);
+		if (!cfg.no_reset_on_open)
+			board_reset();
+	} else {
+		avr_unconnect_irq(uart_out_irq, pty.irq + IRQ_UART_PTY_BYTE_IN);
+	}
+}
+
+static void check_host_open(void)
+{
+	if (open_watch < 0)
+		return;
+	char buf[4096] __attribute__((aligned(__alignof__(struct inotify_event))));
+	ssize_t n;
+	while ((n = read(open_watch, buf, sizeof(buf))) > 0) {
+		for (char *p = buf; p < buf + n;) {
+			struct inotify_event *ev = (struct inotify_event *)p;
+			if (ev->mask & IN_OPEN) {
+				if (hosts++ == 0)
+					host_attach(1);
+			}
+			if (ev->mask & (IN_CLOSE_WRITE | IN_CLOSE_NOWRITE)) {
+				if (hosts > 0 && --hosts == 0)
+					host_attach(0);
+			}
+			p += sizeof(*ev) + ev->len;
+		}
+	}
+}
+
+static void setup(void)
+{
+	elf_firmware_t f;
+	memset(&f, 0, sizeof(f));
+	if (cfg.profile && !(hist = calloc(FLASH_WORDS, sizeof(*hist))))
+		die("out of memory");
+	if (elf_read_firmware(cfg.elf, &f) != 0)
+		die("cannot read the firmware %s", cfg.elf);
+	if (!f.mmcu[0])
+		snprintf(f.mmcu, sizeof(f.mmcu), "%s", cfg.mcu);
+	if (strcmp(f.mmcu, cfg.mcu) != 0)
+		die("the firmware is for %s, not %s", f.mmcu, cfg.mcu);
+	f.frequency = cfg.freq;
+	f.vcc = f.avcc = f.aref = 5000;   /* mV, set before loading */
+
+	avr = avr_make_mcu_by_name(f.mmcu);
+	if (!avr)
+		die("simavr does not know the MCU %s", f.mmcu);
+	avr_init(avr);
+	avr->frequency = cfg.freq;
+	avr->vcc = avr->avcc = avr->aref = 5000;
+	avr->sleep = no_wall_sleep;
+	avr->log = 1;
+	avr_load_firmware(avr, &f);
+	if (avr->frequency != cfg.freq || avr->avcc != 5000 || avr->aref != 5000)
+		die("clock or reference voltages not applied");
+
+
+	find_step_symbol(&f);
+	fw = f;   /* keep the symbol table for H */
+
+	/* pins */
+	if (uno_pin(cfg.ping_pin, &ping) || uno_pin(cfg.pwm_pin, &pwm_p) || uno_pin(cfg.dir_pin, &dir_p))
+		die("a pin number is outside 0..19");
+	if (cfg.brake_pin >= 0 && uno_pin(cfg.brake_pin, &brake_p))
+		die("the brake pin is outside 0..19");
+	pwm_timer = NULL;
+	for (size_t i = 0; i < sizeof(uno_pwm) / sizeof(uno_pwm[0]); i++)
+		if (uno_pwm[i].pin == cfg.pwm_pin)
+			pwm_timer = &uno_pwm[i];
+	pg.irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(ping.port), ping.bit);
+	if (!pg.irq)
+		die("no IRQ for the PING pin");
+	avr_irq_register_notify(pg.irq, ping_pin_hook, NULL);
+	if (cfg.probe_pin >= 0) {
+		pin_t pp;
+		if (uno_pin(cfg.probe_pin, &pp))
+			die("the probe pin is outside 0..19");
+		avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(pp.port), pp.bit),
+		                        probe_pin_hook, NULL);
+	}
+
+	/* UART0 */
+	uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+	avr_irq_t *uart_out = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT);
+	avr_irq_t *xon = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON);
+	avr_irq_t *xoff = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF);
+	if (!uart_in || !uart_out || !xon || !xoff)
+		die("no UART0 IRQs");
+	avr_irq_register_notify(uart_out, uart_out_hook, NULL);
+	avr_irq_register_notify(xon, uart_xon_hook, NULL);
+	avr_irq_register_notify(xoff, uart_xoff_hook, NULL);
+	byte_cycles = (avr_cycle_count_t)((uint64_t)cfg.freq * 10u / cfg.baud);
+	after_reset();
+
+	if (!cfg.no_pty) {
+		uart_pty_init(avr, &pty);
+		if (!pty.port[0].s)
+			die("uart_pty could not open a pty");
+		uart_pty_connect(&pty, '0');
+		/* uart_pty_connect wired the pty straight into the UART, to be raised from its
+		 * thread; route those bytes through the queue and the paced wire instead. */
+		avr_unconnect_irq(pty.irq + IRQ_UART_PTY_BYTE_OUT, uart_in);
+		avr_irq_register_notify(pty.irq + IRQ_UART_PTY_BYTE_OUT, pty_byte_hook, NULL);
+		const char *name = pty.port[0].slavename;
+		slave_fd = open(name, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+		open_watch = inotify_init1(IN_NONBLOCK | IN_CLOEXEC);
+		if (slave_fd < 0 || open_watch < 0 ||
+		    inotify_add_watch(open_watch, name, IN_OPEN | IN_CLOSE_WRITE | IN_CLOSE_NOWRITE) < 0) {
+			fprintf(stderr, "fil_harness: cannot watch %s (%s); the AVR is not reset when a "
+			        "host opens it\n", name, strerror(errno));
+			if (open_watch >= 0)
+				close(open_watch);
+			open_watch = -1;
+		} else {
+			uart_out_irq = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT);
+			avr_unconnect_irq(uart_out_irq, pty.irq + IRQ_UART_PTY_BYTE_IN);   /* no host yet */
+		}
+	}
+}
+
+/* ---- the line protocol -------------------------------------------------------------- */
+
+static void reply_tap(void)
+{
+	if (!cfg.tap || !tap_len)
+		return;
+	fputs("X ", out);
+	for (size_t i = 0; i < tap_len; i++)
+		fprintf(out, "%02X", tap_buf[i]);
+	fputc('\n', out);
+	tap_len = 0;
+}
+
+static int hexval(int c)
+{
+	if (c >= '0' && c <= '9') return c - '0';
+	if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+	if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+	return -1;
+}
+
+static void cmd_step(const char *args)
+{
+	double mv;
+	long echo, n_us;
+	char extra;
+	if (sscanf(args, "%lf %ld %ld %c", &mv, &echo, &n_us, &extra) != 3 || !(mv >= 0 && mv <= 5500) ||
+	    echo < 0 || echo > 65535 || n_us < 1 || n_us > 1000000) {
+		fprintf(out, "ERR S wants <tilt_mV 0..5500> <echo_us 0..65535> <n_us 1..1000000>\n");
+		return;
+	}
+	avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + cfg.tilt_ch),
+	              (uint32_t)(mv + 0.5));
+	pg.echo_us = (uint32_t)echo;
+	check_host_open();
+	run_until(NOW() + (avr_cycle_count_t)n_us * (cfg.freq / 1000000u));
+	reply_tap();
+	fprintf(out, "P %d %d %llu %llu %llu %llu\n", read_duty(), port_bit(&dir_p),
+	        (unsigned long long)NOW(), (unsigned long long)rx_bytes,
+	        (unsigned long long)tx_bytes, (unsigned long long)pg.triggers);
+}
+
+static void cmd_write(const char *args)
+{
+	size_t n = strlen(args);
+	if (n % 2) {
+		fprintf(out, "ERR W wants an even number of hex digits\n");
+		return;
+	}
+	for (size_t i = 0; i < n; i += 2) {
+		if (hexval(args[i]) < 0 || hexval(args[i + 1]) < 0) {
+			fprintf(out, "ERR W wants hex digits\n");
+			return;
+		}
+	}
+	for (size_t i = 0; i < n; i += 2)
+		rxq_push((uint8_t)(hexval(args[i]) * 16 + hexval(args[i + 1])));
+	fprintf(out, "OK\n");
+}
+
+static void put_stat(const char *name, const stat_t *s)
+{
+	fprintf(out, " %s_n=%llu %s_max=%llu %s_sum=%llu %s_last=%llu", name,
+	        (unsigned long long)s->n, name, (unsigned long long)s->max, name,
+	        (unsigned long long)s->sum, name, (unsigned long long)s->last);
+}
+
+static void cmd_query(void)
+{
+	pthread_mutex_lock(&rxq.lock);
+	uint32_t queued = rxq.count;
+	uint64_t dropped = rxq.dropped;
+	pthread_mutex_unlock(&rxq.lock);
+	fprintf(out, "Q cycle=%llu freq=%u since_z=%llu rx=%llu tx=%llu queued=%u dropped=%llu "
+	        "last_rx_cycle=%llu triggers=%llu echoes=%llu ignored=%llu sym=%u resets=%llu hosts=%d",
+	        (unsigned long long)NOW(), cfg.freq, (unsigned long long)(NOW() - z_cycle),
+	        (unsigned long long)rx_bytes, (unsigned long long)tx_bytes, queued,
+	        (unsigned long long)dropped, (unsigned long long)last_rx_cycle,
+	        (unsigned long long)pg.triggers, (unsigned long long)pg.echoes,
+	        (unsigned long long)pg.ignored, prof.addr, (unsigned long long)resets, hosts);
+	put_stat("trigtx", &st_trig_tx);
+	put_stat("step", &st_sym);
+	put_stat("period", &st_period);
+	put_stat("probe", &st_probe);
+	fputc('\n', out);
+}
+
+/* H: the profile, cycles per firmware symbol (the nearest symbol at or below each address),
+ * largest first: "H <total> <name>=<cycles> ...". */
+static void cmd_hist(void)
+{
+	if (!hist) {
+		fprintf(out, "ERR H needs --profile\n");
+		return;
+	}
+	uint32_t n = fw.symbolcount;
+	uint64_t *per = calloc(n + 1, sizeof(*per));   /* [n]: no symbol */
+	uint64_t total = 0;
+	for (uint32_t w = 0; w < FLASH_WORDS; w++) {
+		if (!hist[w])
+			continue;
+		uint32_t addr = w * 2, best = n, best_addr = 0;
+		for (uint32_t i = 0; i < n; i++) {
+			uint32_t a = fw.symbol[i]->addr;
+			if (a <= addr && a < 0x10000 && (best == n || a >= best_addr)) {
+				best = i;
+				best_addr = a;
+			}
+		}
+		per[best] += hist[w];
+		total += hist[w];
+	}
+	fprintf(out, "H %llu", (unsigned long long)total);
+	for (int shown = 0; shown < 40; shown++) {   /* largest first, at most 40 entries */
+		uint32_t top = n + 1;
+		for (uint32_t i = 0; i <= n; i++)
+			if (per[i] && (top > n || per[i] > per[top]))
+				top = i;
+		if (top > n)
+			break;
+		fprintf(out, " %s=%llu", top < n ? fw.symbol[top]->symbol : "?",
+		        (unsigned long long)per[top]);
+		per[top] = 0;
+	}
+	fputc('\n', out);
+	free(per);
+}
+
+static void usage(void)
+{
+	fprintf(stderr,
+	        "usage: fil_harness [--tilt CH] [--ping PIN] [--pwm PIN] [--dir PIN] [--brake PIN] [--probe PIN]\n"
+	        "                   [--holdoff US] [--baud B] [--step-symbol NAME] [--tap] [--no-pty] [--profile]\n"
+	        "                   [--no-reset-on-open]\n"
+	        "                   [--freq HZ] [--mcu NAME] firmware.elf\n"
+	        "Pins are Arduino Uno numbers (A0..A5 = 14..19), -1 = none; CH is the analog channel (A2 = 2).\n"
+	        "Defaults: firmware/bblab_rig/pins.h.\n"
+	        "Protocol on stdin/stdout: see firmware/fil/README.md.\n");
+}
+
+static long int_opt(const char *name, const char *v, long lo, long hi)
+{
+	char *end;
+	errno = 0;
+	long x = strtol(v, &end, 10);
+	if (errno || *end || x < lo || x > hi)
+		die("--%s = %s is out of range; allowed: integer %ld..%ld", name, v, lo, hi);
+	return x;
+}
+
+int main(int argc, char **argv)
+{
+	static const struct option opts[] = {
+		{"tilt", required_argument, 0, 't'},   {"ping", required_argument, 0, 'p'},
+		{"pwm", required_argument, 0, 'w'},    {"dir", required_argument, 0, 'd'},
+		{"brake", required_argument, 0, 'b'},  {"holdoff", required_argument, 0, 'o'},
+		{"probe", required_argument, 0, 'P'},
+		{"baud", required_argument, 0, 'B'},   {"step-symbol", required_argument, 0, 's'},
+		{"tap", no_argument, 0, 'x'},          {"no-pty", no_argument, 0, 'n'},
+		{"profile", no_argument, 0, 'R'},      {"no-reset-on-open", no_argument, 0, 'N'},
+		{"freq", required_argument, 0, 'f'},   {"mcu", required_argument, 0, 'm'},
+		{"help", no_argument, 0, 'h'},         {0, 0, 0, 0},
+	};
+	int c;
+	while ((c = getopt_long(argc, argv, "h", opts, NULL)) != -1) {
+		switch (c) {
+		case 't': cfg.tilt_ch = (int)int_opt("tilt", optarg, 0, 7); break;
+		case 'p': cfg.ping_pin = (int)int_opt("ping", optarg, 0, 19); break;
+		case 'w': cfg.pwm_pin = (int)int_opt("pwm", optarg, 0, 19); break;
+		case 'd': cfg.dir_pin = (int)int_opt("dir", optarg, 0, 19); break;
+		case 'b': cfg.brake_pin = (int)int_opt("brake", optarg, -1, 19); break;
+		case 'P': cfg.probe_pin = (int)int_opt("probe", optarg, -1, 19); break;
+		case 'o': cfg.holdoff_us = (uint32_t)int_opt("holdoff", optarg, 0, 100000); break;
+		case 'B': cfg.baud = (uint32_t)int_opt("baud", optarg, 300, 2000000); break;
+		case 's': cfg.step_symbol = optarg; break;
+		case 'x': cfg.tap = 1; break;
+		case 'R': cfg.profile = 1; break;
+		case 'N': cfg.no_reset_on_open = 1; break;
+		case 'n': cfg.no_pty = 1; break;
+		case 'f': cfg.freq = (uint32_t)int_opt("freq", optarg, 1000000, 32000000); break;
+		case 'm': cfg.mcu = optarg; break;
+		case 'h': usage(); return 0;
+		default: usage(); return 2;
+		}
+	}
+	if (optind != argc - 1) {
+		usage();
+		return 2;
+	}
+	if (cfg.freq % 1000000u)
+		die("--freq must be a whole number of MHz");
+	cfg.elf = argv[optind];
+
+	/* Keep the real stdout for the protocol; everything simavr prints goes to stderr. */
+	int proto_fd = dup(STDOUT_FILENO);
+	if (proto_fd < 0 || dup2(STDERR_FILENO, STDOUT_FILENO) < 0)
+		die("cannot set up stdout");
+	out = fdopen(proto_fd, "w");
+	if (!out)
+		die("cannot open the protocol channel");
+	setvbuf(stdout, NULL, _IOLBF, 0);
+
+	setup();
+	fprintf(out, "FIL %s mcu=%s freq=%u pty=%s\n", HARNESS_VERSION, cfg.mcu, cfg.freq,
+	        cfg.no_pty ? "-" : pty.port[0].slavename);
+	fflush(out);
+
+	char line[8192];
+	while (fgets(line, sizeof(line), stdin)) {
+		size_t n = strlen(line);
+		while (n && (line[n - 1] == '\n' || line[n - 1] == '\r'))
+			line[--n] = '\0';
+		if (n == 0)
+			continue;
+		const char *args = n > 1 ? line + 2 : "";
+		if (strcmp(line, "HR") == 0) {   /* raw profile: cycles per instruction address */
+			if (!hist) {
+				fprintf(out, "ERR HR needs --profile\n");
+			} else {
+				fputs("HR", out);
+				for (uint32_t w = 0; w < FLASH_WORDS; w++)
+					if (hist[w])
+						fprintf(out, " %x=%u", w * 2, hist[w]);
+				fputc('\n', out);
+			}
+		} else if (n > 1 && line[1] != ' ') {
+			fprintf(out, "ERR unknown command\n");
+		} else if (line[0] == 'S') {
+			cmd_step(args);
+		} else if (line[0] == 'W') {
+			cmd_write(args);
+		} else if (line[0] == 'H') {
+			cmd_hist();
+		} else if (line[0] == 'Q') {
+			cmd_query();
+		} else if (line[0] == 'R') {
+			board_reset();
+			fprintf(out, "OK\n");
+		} else if (line[0] == 'Z') {
+			memset(&st_trig_tx, 0, sizeof(st_trig_tx));
+			memset(&st_sym, 0, sizeof(st_sym));
+			memset(&st_period, 0, sizeof(st_period));
+			memset(&st_probe, 0, sizeof(st_probe));
+			if (hist)
+				memset(hist, 0, FLASH_WORDS * sizeof(*hist));
+			z_cycle = NOW();
+			fprintf(out, "OK\n");
+		} else if (line[0] == 'X') {
+			fprintf(out, "BYE\n");
+			fflush(out);
+			break;
+		} else {
+			fprintf(out, "ERR unknown command\n");
+		}
+		fflush(out);
+	}
+	if (!cfg.no_pty)
+		uart_pty_stop(&pty);
+	return 0;
+}
