@@ -107,7 +107,7 @@ def evaluate(theta, K=None):
     Examples
     --------
     >>> m = evaluate([0.0, 1.0, 0.0, 0.0])
-    >>> m["overshoot_pct"][0] < 5
+    >>> bool(m["overshoot_pct"][0] < 5)
     True
     """
     th = np.asarray(theta, dtype=float)
