@@ -102,6 +102,7 @@ static avr_t *avr;
 /* Cycles since the harness started, across resets (simavr may restart avr->cycle at 0). */
 static avr_cycle_count_t cycle_base;
 #define NOW() (cycle_base + avr->cycle)
+static avr_cycle_count_t sim_target;   /* where the steps so far should have brought NOW() */
 static FILE *out;                /* the protocol channel (the original stdout) */
 
 static void die(const char *fmt, ...)
@@ -666,6 +667,18 @@ static int hexval(int c)
 	return -1;
 }
 
+/* The ATmega328P's ADC gives floor(V * 1024 / VREF) (datasheet, "ADC Conversion Result");
+ * simavr 1.6 computes floor(mV * 1023 / VREF) from an integer mV. Hand simavr the smallest
+ * integer mV that makes its formula return the datasheet's code, so the sketch reads what
+ * the real chip would. (VREF = AVCC = 5000 mV: analogReference(DEFAULT).) */
+static uint32_t adc_input_mv(double mv)
+{
+	const double vref = 5000.0;
+	double code = mv * 1024.0 / vref;
+	uint32_t a = code <= 0 ? 0 : code >= 1023 ? 1023 : (uint32_t)code;
+	return (uint32_t)((a * 5000u + 1022u) / 1023u);   /* ceil(a * VREF / 1023) */
+}
+
 static void cmd_step(const char *args)
 {
 	double mv;
@@ -677,10 +690,12 @@ static void cmd_step(const char *args)
 		return;
 	}
 	avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + cfg.tilt_ch),
-	              (uint32_t)(mv + 0.5));
+	              adc_input_mv(mv));
 	pg.echo_us = (uint32_t)echo;
 	check_host_open();
-	run_until(NOW() + (avr_cycle_count_t)n_us * (cfg.freq / 1000000u));
+	/* the ideal timeline: an instruction that overshoots one step is not added to the next */
+	sim_target += (avr_cycle_count_t)n_us * (cfg.freq / 1000000u);
+	run_until(sim_target);
 	reply_tap();
 	fprintf(out, "P %d %d %llu %llu %llu %llu\n", read_duty(), port_bit(&dir_p),
 	        (unsigned long long)NOW(), (unsigned long long)rx_bytes,

@@ -1,0 +1,321 @@
+"""Firmware in the loop: the reference sketch's real .elf in simavr against the simulated plant.
+
+Needs simavr, libsimavr-dev, libelf-dev, a C compiler and the AVR toolchain
+(gcc-avr avr-libc arduino-core-avr); skipped with the reason otherwise. The sketch is built
+into a temporary folder with ``firmware/Makefile`` (``bblab.rig.fil.build_firmware``).
+
+Numbers pinned here come from PROTOCOL.md (100 Hz, 250 ms watchdog, 115 µs … LIM ECHO echo
+window, READY/VER text, A2 tilt pin), from the report (poles −6±6j, −20, −60; K of
+report-claims.md), and from the host-compiled core's Python port (bblab.rig.firmware),
+never from the harness under test.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from bblab.rig import fil
+from bblab.rig import protocol as P
+from bblab.rig.firmware import Core
+
+MISSING = fil.missing_tools(sketch=True)
+
+pytestmark = [
+    pytest.mark.simavr,
+    pytest.mark.toolchain,
+    pytest.mark.skipif(bool(MISSING), reason="firmware-in-the-loop needs: " + "; ".join(MISSING)),
+]
+
+FREQ = 16_000_000
+PERIOD_CYCLES = FREQ // 100                      # PROTOCOL.md: 100 Hz
+# report-claims.md: poles −6±6j, −20, −60 → K = [13.9198 3.2479 0.6386 −0.0069]; bblab.design
+# gives 13.9274 (A[1,2] = 1.7748, not the report's printed 1.7758): use the design's.
+K_REPORT = np.array([13.9198, 3.2479, 0.6386, -0.0069])
+
+
+@pytest.fixture(scope="module")
+def elf(tmp_path_factory):
+    fil.build_harness()
+    return fil.build_firmware(build_dir=tmp_path_factory.mktemp("fil_avr"))
+
+
+@pytest.fixture(scope="module")
+def gains():
+    K, nbar = fil.default_gains()
+    np.testing.assert_allclose(K, K_REPORT, rtol=2e-3, atol=1e-4)
+    return K, nbar
+
+
+def scripted(elf, **kw):
+    return fil.FirmwareRig(elf, pty=False, **kw)
+
+
+def first(frames, pred):
+    return next(((c, f) for c, f in frames if pred(f)), (None, None))
+
+
+def duty_at(fr, cycle):
+    """The harness's PWM duty at the end of the lockstep step that ended at ``cycle``."""
+    h = fr.history()
+    i = int(np.searchsorted(h["t"], cycle / FREQ))
+    assert h["t"][i] == cycle / FREQ
+    return int(h["duty"][i])
+
+
+# --- the harness itself ------------------------------------------------------------------------
+
+def test_pins_come_from_the_sketch_header():
+    pins = fil.sketch_pins()
+    # PROTOCOL.md: the tilt sensor on A2; pins.h: R3 shield PWM D3, DIR D12, BRAKE D9, PING D7
+    assert pins == {"tilt": 2, "ping": 7, "pwm": 3, "dir": 12, "brake": 9, "probe": 6,
+                    "baud": P.BAUDRATE}
+    ardumoto = fil.sketch_pins(extra_flags="-DBBLAB_SHIELD=BBLAB_SHIELD_ARDUMOTO")
+    assert ardumoto["dir"] == 2 and ardumoto["brake"] == -1 and ardumoto["pwm"] == 3
+
+
+def test_harness_lines_and_bad_input(elf):
+    with fil.Harness(elf, pty=False, tap=True) as h:
+        assert h.freq_hz == FREQ and h.pty is None
+        out = b""
+        for _ in range(20):
+            r = h.step(2400.0, 2903, 1000)
+            out += r.tx
+        assert out.startswith(b"READY proto=1 fw=1.0.0\n")   # PROTOCOL.md handshake
+        assert 20 * 16_000 <= r.cycle <= 20 * 16_000 + 4   # 20 ms; an instruction may overrun
+        assert r.duty == 0 and not r.reverse
+        assert r.triggers == 2   # 100 Hz: a step at boot and one 10 ms later, a trigger each
+        with pytest.raises(fil.HarnessError, match="tilt_mV"):
+            h.step(-5, 2903, 1000)
+        with pytest.raises(fil.HarnessError, match="refused"):
+            h._send("Y")
+            h._readline()
+        h.step(2400.0, 2903, 1000)   # still answering
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        fil.Harness(elf.parent / "nope.elf")
+    with pytest.raises(ValueError, match="harness option"):
+        fil.Harness(elf, pins={"led": 13})
+
+
+def test_sensor_inputs_reach_the_firmware(elf):
+    # Open loop at VOLT 1.5 (PROTOCOL.md: duty = round(1.5*255/12) = 32); the frame's raw
+    # fields carry what the harness put on A2 and the PING pin.
+    with scripted(elf, plant=_FrozenPlant(), record=True) as fr:
+        fr.tilt_override_mv = 3000.0
+        fr.echo_override = 3500
+        fr.wait_ready()
+        for line in ("MODE OL", "VOLT -1.5", "TEL 1", "START"):
+            assert fr.command(line) == "OK"
+        fr.advance(0.05)
+        c, f = fr.frames[-1]
+        assert f.adc == 3000 * 1024 // 5000     # datasheet: floor(V·1024/VREF) = 614
+        assert abs(f.echo_us - 3500) <= 8           # interrupt latency: a few µs
+        assert f.u == -1500 and P.Flag.ARMED in P.Flag(f.flags)
+        assert duty_at(fr, c) == 32
+        assert fr.history()["reverse"][-1] == 1     # DIR high for u < 0
+
+
+class _FrozenPlant:
+    """A plant that ignores the motor: for tests of the I/O alone."""
+
+    off_beam = False
+
+    def __init__(self):
+        self.state = np.zeros(4)
+
+    def reset(self, x0=None):
+        self.state = np.zeros(4) if x0 is None else np.asarray(x0, float)
+
+    def step(self, u, dt):
+        return self.state
+
+
+# --- closed loop -------------------------------------------------------------------------------
+
+def test_closed_loop_step_settles(elf, gains):
+    K, nbar = gains
+    ref = 0.02
+    with scripted(elf) as fr:
+        fil.arm_closed_loop(fr, K, nbar, extra=("LIM WDG 10000", "LIM TH 1.5"))
+        fr.advance(0.3)
+        t0 = fr.time_s
+        assert fr.command(P.ref_line(ref)) == "OK"
+        fr.advance(2.5)
+        h = fr.history()
+        t, x = h["t"] - t0, h["x"]
+        faults = [f for _, f in fr.frames if f.flags & int(P.FAULT_FLAGS)]
+    assert not faults
+    # the design settles in ~0.7 s (σ = 6 1/s); give it 2 s, then the spool stays within 5 %
+    # of the step (±1 mm: the PING's µs steps and interrupt jitter are ~0.2 mm)
+    late = t > 2.0
+    assert np.all(np.abs(x[late] - ref) < 0.05 * ref), np.abs(x[late] - ref).max()
+    assert abs(np.mean(x[late]) - ref) < 0.5e-3
+    assert x[t > 0].max() < 2 * ref                 # no wild overshoot
+
+
+def test_firmware_matches_python_port(elf, gains):
+    """Same sensor sequence → same frames, byte for byte, and the same PWM duty."""
+    K, nbar = gains
+    lines = [P.gains_line(K), P.nbar_line(nbar), P.ref_line(0.02), "LIM WDG 10000",
+             "LIM TH 1.5", "MODE CL", P.tel_line(1), "START"]
+    with scripted(elf) as fr:
+        fr.wait_ready()
+        for line in lines:
+            assert fr.command(line) == "OK"
+        fr.advance(1.5)
+        frames = [(c, f) for c, f in fr.frames if f.flags & int(P.Flag.ARMED)]
+        duties = [duty_at(fr, c) for c, _ in frames]
+        assert fr.bad_frames == 0
+    assert len(frames) >= 140
+    seqs = [f.seq for _, f in frames]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), "a frame was skipped"
+    f0 = frames[0][1]
+    assert f0.xd == 0 and f0.thd == 0                # the first step after START
+
+    core = Core()
+    core.receive(("\n".join(lines) + "\n").encode("ascii"), now_us=f0.t_us)
+    core.seq = f0.seq
+    du_v, dduty, same = [], [], 0
+    for (_, f), duty in zip(frames, duties):
+        out = core.step(f.t_us, f.adc, f.echo_us)
+        ref = P.Frame.decode(out.frame)
+        du_v.append(abs(ref.u - f.u) * 1e-3)
+        dduty.append(abs(out.duty - duty))
+        same += out.frame == f.encode()
+    print(f"\nfirmware vs Python port over {len(frames)} steps: max |du| = {max(du_v):.3f} V, "
+          f"max |d duty| = {max(dduty)} PWM counts, identical frames {same}/{len(frames)}")
+    assert max(du_v) <= 1e-3       # the wire's 1 mV
+    assert max(dduty) <= 1         # one PWM count (a rounding tie)
+    assert same >= len(frames) - 2
+
+
+def test_lockstep_runs_are_deterministic(elf, gains):
+    K, nbar = gains
+
+    def run():
+        with scripted(elf, record=False) as fr:
+            fil.arm_closed_loop(fr, K, nbar, ref=0.01, extra=("LIM WDG 10000",))
+            fr.advance(0.6)
+            return [f.encode() for _, f in fr.frames]
+
+    a, b = run(), run()
+    assert len(a) > 50 and a == b
+
+
+# --- safety ------------------------------------------------------------------------------------
+
+def test_watchdog_stops_the_motor(elf, gains):
+    K, nbar = gains
+    with scripted(elf) as fr:
+        fil.arm_closed_loop(fr, K, nbar, ref=0.01, extra=("LIM TH 1.5",))   # LIM WDG 250
+        for _ in range(5):                          # a host that keeps talking: armed
+            fr.advance(0.1)
+            assert fr.command("HB") == "OK"
+        last_rx = fr.harness.query()["last_rx_cycle"]
+        fr.advance(0.5)                             # then silence
+        c_trip, f_trip = first(fr.frames, lambda f: f.flags & int(P.Flag.WDG))
+        assert f_trip is not None, "no WDG flag after 0.5 s of silence"
+        before = [f for c, f in fr.frames if c < c_trip]
+        assert P.Flag.ARMED in P.Flag(before[-1].flags)
+        assert not f_trip.flags & int(P.Flag.ARMED) and f_trip.u == 0
+        silent = (c_trip - last_rx) / FREQ
+        # PROTOCOL.md: off in the first period after 250 ms without a valid message; the frame
+        # leaves ≤ 2 ms after its step starts
+        assert 0.250 < silent <= 0.250 + 0.010 + 0.002, silent
+        h = fr.history()
+        assert np.all(h["duty"][h["t"] >= c_trip / FREQ] == 0)
+        print(f"\nwatchdog: motor off {1e3 * silent:.1f} ms after the host's last byte")
+
+
+@pytest.mark.parametrize("echo_us", [0, 7000])   # no echo; beyond LIM ECHO 6000
+def test_ball_lost_stops_the_motor(elf, gains, echo_us):
+    K, nbar = gains
+    with scripted(elf) as fr:
+        fil.arm_closed_loop(fr, K, nbar, ref=0.01, extra=("LIM WDG 10000", "LIM TH 1.5"))
+        fr.advance(0.4)
+        assert not any(f.flags & int(P.FAULT_FLAGS) for _, f in fr.frames)
+        t_lost = fr.harness.cycle
+        fr.echo_override = echo_us
+        fr.advance(0.1)
+        c_trip, f_trip = first(fr.frames, lambda f: f.flags & int(P.Flag.BALL))
+        assert f_trip is not None
+        assert f_trip.echo_us == (0 if echo_us == 0 else pytest.approx(echo_us, abs=8))
+        # the echo of the trigger after t_lost is used one step later: ≤ 2 periods + the frame
+        assert (c_trip - t_lost) / FREQ <= 0.022
+        assert not f_trip.flags & int(P.Flag.ARMED) and f_trip.u == 0
+        h = fr.history()
+        assert np.all(h["duty"][h["t"] >= c_trip / FREQ] == 0)
+
+
+# --- timing ------------------------------------------------------------------------------------
+
+def test_control_step_cycles_and_cpu_load(elf):
+    t = fil.measure_timing(elf, seconds=1.0)
+    print("\n" + t.summary())
+    assert 99 <= t.steps <= 101
+    assert abs(t.period_cycles - PERIOD_CYCLES) < 200          # the 100 Hz schedule
+    assert 1_000 < t.mean_cycles <= t.max_cycles < PERIOD_CYCLES
+    assert t.cpu_load == pytest.approx(t.mean_cycles / t.period_cycles, rel=0.02)
+    # the firmware's own micros() timing of its step agrees with the probe pin (4 µs ticks)
+    assert t.maxus * 16 >= t.max_cycles - 16 * 12
+    assert t.overruns == 0
+    assert t.realtime_factor > 0 and t.avr_realtime_factor > 0
+    assert t.within_goal, f"control step {t.max_ms:.3f} ms > the 1 ms goal"
+
+
+# --- serving on the pty ------------------------------------------------------------------------
+
+def test_pty_speaks_the_protocol_and_resets_on_open(elf):
+    serial = pytest.importorskip("serial")
+    with fil.FirmwareRig(elf, record=False) as fr:
+        assert fr.port.startswith("/dev/")
+        fr.start(speedup=None)
+        time.sleep(0.2)                 # the board boots and prints READY to nobody
+        with serial.Serial(fr.port, P.BAUDRATE, timeout=1.0) as s:
+            assert s.readline() == b"READY proto=1 fw=1.0.0\n"   # fresh: opening reset it
+            s.write(b"VER\nFOO\n")
+            assert s.readline() == b"VER proto=1 fw=1.0.0\n"
+            assert s.readline() == b"ERR 1 unknown command\n"
+        fr.stop()
+        assert fr.harness.query()["resets"] == 1
+
+
+def test_rig_client_step_over_the_pty(elf, gains):
+    client = pytest.importorskip("bblab.rig.client")
+    K, nbar = gains
+    with fil.FirmwareRig(elf) as fr:
+        fr.start()                      # real time, as the hardware
+        with client.Rig.connect(fr.port, log_dir=False) as rig:
+            assert (rig.protocol, rig.firmware) == (1, "1.0.0")
+            rig.set_design(K, nbar)
+            rig.set_limits(angle_rad=1.5)
+            res = rig.step_experiment(reference=0.02, duration_s=2.0)
+        fr.stop()
+        h = fr.history()
+    t = np.asarray(res.time)
+    x_hat = res.states[:, 0]
+    assert t[-1] >= 1.9
+    assert abs(np.mean(x_hat[t > 1.5]) - 0.02) < 1e-3          # the firmware's estimate
+    assert abs(np.mean(h["x"][-300:]) - 0.02) < 1e-3           # the plant's truth
+
+
+def test_serve_prints_the_pty_and_stops(elf):
+    serial = pytest.importorskip("serial")
+    out = []
+    th = threading.Thread(target=lambda: out.append(fil.serve(elf, duration_s=1.5,
+                                                              print_fn=out.append)))
+    th.start()
+    deadline = time.monotonic() + 10
+    while not out and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert out and str(out[0]).startswith("/dev/")
+    with serial.Serial(out[0], P.BAUDRATE, timeout=1.0) as s:
+        assert s.readline().startswith(b"READY proto=1")
+    th.join(10)
+    assert out[-1] == 0
+    msgs = []
+    assert fil.serve(elf.parent / "missing.elf", print_fn=msgs.append) == 2
+    assert "missing.elf" in msgs[0]
