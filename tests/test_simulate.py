@@ -306,3 +306,118 @@ def test_single_linear_step_metrics_agree_with_step_info():
     assert r.metrics.overshoot_pct == pytest.approx(info["Overshoot"])
     assert r.metrics.settling_time_s == pytest.approx(info["SettlingTime"])
     assert Blocks().ideal and not Blocks(nonlinear=True).ideal
+
+
+# --- `bblab simulate` (bblab/cli/simulate.py) ------------------------------------------------
+
+
+def _cli_json(capsys, *argv):
+    from bblab.cli import main
+
+    rc = main(list(argv))
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    import json
+
+    return json.loads(captured.out)
+
+
+def test_cli_simulate_single_run(capsys, tmp_path):
+    d = _cli_json(capsys, "simulate", "--json", "--csv", str(tmp_path / "r.csv"))
+    assert d["metrics"]["overshoot_pct"] == pytest.approx(simulate(D2).metrics.overshoot_pct)
+    assert SimResult.from_csv(tmp_path / "r.csv").time.size == d["samples"] == 301
+    slow = _cli_json(
+        capsys,
+        "simulate",
+        "--rate",
+        "10",
+        "--duration",
+        "15",
+        "--nonlinear",
+        "--saturation",
+        "--json",
+    )
+    assert slow["fell"] and slow["events"][0][1] == "off_beam"
+    blocks = _cli_json(
+        capsys,
+        "simulate",
+        "--nonlinear",
+        "--saturation",
+        "12",
+        "--pwm",
+        "--deadzone",
+        "0.1",
+        "--tilt-bits",
+        "8",
+        "--ping",
+        "--velocity",
+        "difference",
+        "--alpha",
+        "0.5",
+        "--coulomb",
+        "0.02",
+        "--static",
+        "0.04",
+        "--backlash-deg",
+        "1",
+        "--delay",
+        "--noise-x",
+        "1e-4",
+        "--json",
+    )
+    assert blocks["method"] == "loop" and not blocks["fell"]
+    exp = _cli_json(capsys, "simulate", "--experiment", "--json")
+    assert exp["metrics"]["overshoot_pct"] == pytest.approx(38.3, abs=0.1)
+
+
+def test_cli_simulate_batch(capsys):
+    s = _cli_json(
+        capsys,
+        "simulate",
+        "--nonlinear",
+        "--saturation",
+        "--pwm",
+        "--coulomb",
+        "0.01",
+        "--batch",
+        "20",
+        "--spread",
+        "0.1",
+        "--seed",
+        "3",
+        "--duration",
+        "3",
+    )
+    assert s["n"] == 20 and s["seed"] == 3 and s["spread"] == 0.1
+    assert 0.0 <= s["settled_fraction"] <= 1.0
+    for key in ("overshoot_pct", "settling_time_s", "peak_control_V"):
+        assert set(s[key]) == {"p5", "p50", "p95"}
+    again = _cli_json(
+        capsys,
+        "simulate",
+        "--nonlinear",
+        "--saturation",
+        "--pwm",
+        "--coulomb",
+        "0.01",
+        "--batch",
+        "20",
+        "--spread",
+        "0.1",
+        "--seed",
+        "3",
+        "--duration",
+        "3",
+    )
+    assert again == s
+
+
+def test_cli_simulate_bad_input(capsys):
+    from bblab.cli import main
+
+    assert main(["simulate", "--K", "1,2,3"]) == 2
+    assert "exactly 4" in capsys.readouterr().err
+    assert main(["simulate", "--alpha", "1.5", "--velocity", "difference"]) == 2
+    assert "alpha" in capsys.readouterr().err
+    assert main(["simulate", "--batch", "5", "--spread", "2"]) == 2
+    assert "spread" in capsys.readouterr().err
