@@ -407,12 +407,18 @@ static void uart_out_hook(struct avr_irq_t *irq, uint32_t value, void *param)
 
 /* ---- running ------------------------------------------------------------------------ */
 
+static void internal_reset(avr_cycle_count_t before);
+
 static void run_until(avr_cycle_count_t target)
 {
 	while (NOW() < target) {
 		avr_flashaddr_t pc = avr->pc;
 		avr_cycle_count_t before = avr->cycle;
 		int state = avr_run(avr);
+		if (avr->pc == 0 && pc != 0) {          /* the AVR reset itself */
+			internal_reset(cycle_base + before);
+			continue;
+		}
 		if (hist && probe.high && pc / 2 < FLASH_WORDS)
 			hist[pc / 2] += (uint32_t)(avr->cycle - before);
 		if (state == cpu_Done || state == cpu_Crashed)
@@ -490,9 +496,10 @@ static void after_reset(void)
  * in flight are lost, the PING goes quiet, and the sketch boots and prints READY again. */
 static uint64_t resets;
 
-static void board_reset(void)
+/* Harness state that a reset of the board ends: the PING and probe edges in flight, the
+ * host bytes on the wire. */
+static void forget_board_state(void)
 {
-	avr_cycle_count_t before = NOW();
 	avr_cycle_timer_cancel(avr, echo_start, NULL);
 	avr_cycle_timer_cancel(avr, echo_end, NULL);
 	if (pg.irq->value)
@@ -503,11 +510,28 @@ static void board_reset(void)
 	pthread_mutex_lock(&rxq.lock);
 	rxq.count = 0;
 	pthread_mutex_unlock(&rxq.lock);
+	uart_xon = 1;
+	tx_prev = '\n';
+}
+
+static void board_reset(void)
+{
+	avr_cycle_count_t before = NOW();
+	forget_board_state();
 	avr_reset(avr);
 	if (avr->cycle < before - cycle_base)   /* this simavr restarts its cycle count */
 		cycle_base = before - avr->cycle;
-	uart_xon = 1;
-	tx_prev = '\n';
+	after_reset();
+	resets++;
+}
+
+/* The sketch reset itself (AVR watchdog, or a jump to 0): simavr ran avr_reset() inside
+ * avr_run(). Keep time monotonic and redo what a reset undoes. */
+static void internal_reset(avr_cycle_count_t before)
+{
+	if (cycle_base + avr->cycle < before)
+		cycle_base = before - avr->cycle;
+	forget_board_state();
 	after_reset();
 	resets++;
 }
