@@ -8,6 +8,8 @@ and the plant in continuous time between samples.
   :class:`bblab.blocks.DiscreteController`.
 * :func:`simulate` runs a whole loop with the blocks of :class:`bblab.blocks.Blocks`
   (each off unless asked for) and returns a :class:`bblab.result.SimResult`.
+* :func:`step_metrics` / :class:`StepMetrics` (from :mod:`bblab.metrics`) and
+  :class:`SimResult` (from :mod:`bblab.result`) are re-exported here for the rig client.
 * :func:`run_loop` is the vectorised engine behind both :func:`simulate` (one scenario)
   and :mod:`bblab.batch` (a Monte-Carlo of many).
 
@@ -31,9 +33,18 @@ import scipy.linalg
 
 from . import model as _model
 from .blocks import Blocks, deadzone, pwm_quantize, saturate
+from .metrics import StepMetrics, step_metrics
 from .result import SimResult
 
-__all__ = ["Plant", "plant_coefficients", "run_loop", "simulate"]
+__all__ = [
+    "Plant",
+    "SimResult",
+    "StepMetrics",
+    "plant_coefficients",
+    "run_loop",
+    "simulate",
+    "step_metrics",
+]
 
 
 _LINEAR_CACHE = {}
