@@ -158,6 +158,8 @@ class _Dynamics:
     def _zoh_matrices(self, dt):
         key = round(dt, 15)
         if key not in self._zoh:
+            if len(self._zoh) > 64:  # a caller with jittering periods (firmware in the loop)
+                self._zoh.clear()
             a, p, b, lam = self.co["a"], self.co["p"], self.co["b"], self.co["lam"]
             M = np.zeros((self.n, 5, 5))
             M[:, 0, 1] = 1.0
@@ -241,6 +243,8 @@ class _Dynamics:
         # exp(-p·τ) and its integrals on the RK4 stage times τ_j = j·h/2, j = 0 … 2m
         key = ("motor", round(dt, 15))
         if key not in self._zoh:
+            if len(self._zoh) > 64:  # a caller with jittering periods (firmware in the loop)
+                self._zoh.clear()
             m = max(1, math.ceil(dt / self.substep_s - 1e-9))
             tau = np.arange(2 * m + 1)[:, None] * (dt / m / 2)
             p = self.co["p"][None, :]
