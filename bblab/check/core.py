@@ -224,7 +224,8 @@ def as_array(value, shape=None):
     if value is None or isinstance(value, (str, bytes)):
         return None
     try:
-        arr = np.asarray(value, dtype=float)
+        raw = np.asarray(value)
+        arr = raw.astype(complex if np.iscomplexobj(raw) else float)
     except (TypeError, ValueError):
         try:
             arr = np.asarray(value, dtype=complex)
