@@ -257,13 +257,14 @@ def test_control_step_cycles_and_cpu_load(elf):
     print("\n" + t.summary())
     assert 99 <= t.steps <= 101
     assert abs(t.period_cycles - PERIOD_CYCLES) < 200          # the 100 Hz schedule
-    assert 1_000 < t.mean_cycles <= t.max_cycles < PERIOD_CYCLES
+    assert 1_000 < t.mean_cycles <= t.max_cycles <= t.worst_cycles < PERIOD_CYCLES
     assert t.cpu_load == pytest.approx(t.mean_cycles / t.period_cycles, rel=0.02)
-    # the firmware's own micros() timing of its step agrees with the probe pin (4 µs ticks)
-    assert t.maxus * 16 >= t.max_cycles - 16 * 12
+    # the firmware's own micros() timing of its longest step (STAT maxus, 4 µs ticks) agrees
+    # with the probe pin's cycle count
+    assert abs(t.maxus - t.worst_cycles / 16) <= 12, (t.maxus, t.worst_cycles / 16)
     assert t.overruns == 0
     assert t.realtime_factor > 0 and t.avr_realtime_factor > 0
-    assert t.within_goal, f"control step {t.max_ms:.3f} ms > the 1 ms goal"
+    assert t.within_goal, f"control step {t.worst_ms:.3f} ms > the issue's 1 ms goal"
 
 
 # --- serving on the pty ------------------------------------------------------------------------

@@ -760,7 +760,9 @@ class StepTiming:
     steps : int
         Control steps measured.
     mean_cycles, max_cycles : float, int
-        Cycles per control step (16 per µs).
+        Cycles per control step (16 per µs) in the measured span (closed loop, settled).
+    worst_cycles : int
+        The longest step of the whole run, arming and command handling included.
     freq_hz : int
         AVR clock (Hz).
     period_cycles : float
@@ -780,7 +782,8 @@ class StepTiming:
 
     Examples
     --------
-    >>> t = StepTiming(100, 13400.0, 13700, 16_000_000, 160000.0, 0.084, 13600.0, 860, 0, 3.0, 5.0)
+    >>> t = StepTiming(100, 13400.0, 13700, 15000, 16_000_000, 160000.0, 0.084, 13600.0, 940, 0,
+    ...                3.0, 5.0)
     >>> round(t.mean_ms, 3), t.within_goal
     (0.838, True)
     """
@@ -788,6 +791,7 @@ class StepTiming:
     steps: int
     mean_cycles: float
     max_cycles: int
+    worst_cycles: int
     freq_hz: int
     period_cycles: float
     cpu_load: float
@@ -811,14 +815,20 @@ class StepTiming:
         return 1e3 * self.max_cycles / self.freq_hz
 
     @property
+    def worst_ms(self):
+        """Longest control step of the whole run (ms)."""
+        return 1e3 * self.worst_cycles / self.freq_hz
+
+    @property
     def within_goal(self):
-        """Whether the longest step is at most :attr:`GOAL_US`."""
-        return self.max_cycles <= self.GOAL_US * self.freq_hz / 1e6
+        """Whether the longest step of the whole run is at most :attr:`GOAL_US`."""
+        return self.worst_cycles <= self.GOAL_US * self.freq_hz / 1e6
 
     def summary(self):
         """A few lines for a log or a notebook (str)."""
         return (f"control step: {self.mean_cycles:.0f} cycles mean ({self.mean_ms:.3f} ms), "
-                f"{self.max_cycles} max ({self.max_ms:.3f} ms) over {self.steps} steps; "
+                f"{self.max_cycles} max ({self.max_ms:.3f} ms) over {self.steps} settled steps; "
+                f"worst of the run {self.worst_cycles} ({self.worst_ms:.3f} ms); "
                 f"goal <= {self.GOAL_US / 1000:g} ms: {'met' if self.within_goal else 'MISSED'}\n"
                 f"CPU load of the 100 Hz loop: {100 * self.cpu_load:.1f} % "
                 f"(period {self.period_cycles:.0f} cycles); firmware STAT maxus={self.maxus} "
@@ -932,6 +942,7 @@ def measure_timing(elf=None, *, K=None, nbar=None, ref=0.02, seconds=2.0, seed=0
         arm_closed_loop(fr, K, nbar, ref=ref, extra=("LIM WDG 10000", "LIM TH 1.5"))
         fr.advance(0.5)
         h = fr.harness
+        q0 = h.query()
         h.zero()
         t0 = time.perf_counter()
         fr.advance(seconds)
@@ -948,7 +959,7 @@ def measure_timing(elf=None, *, K=None, nbar=None, ref=0.02, seconds=2.0, seed=0
                            "(pins.h BBLAB_PIN_PROBE, held high during the step)")
     return StepTiming(
         steps=q["probe_n"], mean_cycles=q["probe_sum"] / q["probe_n"], max_cycles=q["probe_max"],
-        freq_hz=q["freq"], period_cycles=q["period_sum"] / max(1, q["period_n"]),
+        worst_cycles=max(q0["probe_max"], q["probe_max"]), freq_hz=q["freq"], period_cycles=q["period_sum"] / max(1, q["period_n"]),
         cpu_load=q["probe_sum"] / q["since_z"],
         trigger_to_frame_cycles=q["trigtx_sum"] / max(1, q["trigtx_n"]),
         maxus=stat["maxus"], overruns=stat["ovr"], realtime_factor=seconds / wall,
