@@ -1,0 +1,155 @@
+"""Structure of every notebook in notebooks/ (STYLE.md "The notebooks", issue 4).
+
+For each ``notebooks/*.ipynb`` present (a missing one is simply not collected):
+
+- the name is ``NN-slug.ipynb`` (two digits, lowercase words joined by ``-``), no duplicate NN;
+- cell 1 is markdown: a ``# `` title, learning goals, prerequisites and the report section;
+- cell 2 holds only imports, none of them ``import *``;
+- every code cell has been executed, no stored output is an error, and no text output
+  holds a file path, a memory address or a clock time;
+- notebooks 01–07 and 09 have at least two exercises: a ``solution``-tagged code cell
+  followed (next tagged cell) by a ``graded``-tagged code cell that calls ``bblab.check``
+  (``check.<topic>.<function>(...)``); ``points`` in its metadata, if present, is a positive
+  number.
+"""
+
+import ast
+import re
+from collections import Counter
+from pathlib import Path
+
+import nbformat
+import pytest
+
+NB_DIR = Path(__file__).resolve().parent.parent / "notebooks"
+NOTEBOOKS = sorted(NB_DIR.glob("*.ipynb"))
+NAME = re.compile(r"^(\d\d)-[a-z0-9]+(?:-[a-z0-9]+)*\.ipynb$")
+EXERCISE_NOTEBOOKS = {1, 2, 3, 4, 5, 6, 7, 9}
+
+PATH = re.compile(r"(?:[A-Za-z]:\\\\|(?<![\w.])/(?:home|work|tmp|usr|Users|var|opt|root|mnt|private)/"
+                  r"|site-packages|\.ipynb_checkpoints)")
+ADDRESS = re.compile(r"\b0x[0-9a-fA-F]{6,}\b")
+CLOCK = re.compile(r"\b\d{1,2}:\d{2}:\d{2}\b|\b(?:19|20)\d\d-\d\d-\d\d[T ]\d\d:\d\d|Wall time|CPU times")
+
+
+def _ids(paths):
+    return [p.name for p in paths]
+
+
+def _read(path):
+    return nbformat.read(path, as_version=4)
+
+
+def _tags(cell):
+    return cell.get("metadata", {}).get("tags", [])
+
+
+def _text_outputs(cell):
+    for out in cell.get("outputs", []):
+        if out.get("output_type") == "stream":
+            yield out.get("text", "")
+        elif out.get("output_type") in ("execute_result", "display_data"):
+            data = out.get("data", {})
+            for mime in ("text/plain", "text/html", "text/markdown", "text/latex"):
+                if mime in data:
+                    yield data[mime]
+
+
+def test_there_are_notebooks():
+    if not NOTEBOOKS:
+        pytest.skip("no notebooks written yet")
+    assert NOTEBOOKS
+
+
+def test_names_and_numbers_unique():
+    if not NOTEBOOKS:
+        pytest.skip("no notebooks written yet")
+    bad = [p.name for p in NOTEBOOKS if not NAME.match(p.name)]
+    assert not bad, f"names must be NN-slug.ipynb: {bad}"
+    counts = Counter(NAME.match(p.name).group(1) for p in NOTEBOOKS)
+    assert all(v == 1 for v in counts.values()), f"duplicate numbers: {counts}"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
+def test_opening_cells(path):
+    nb = _read(path)
+    assert len(nb.cells) >= 3, "a notebook needs an opening, imports and content"
+    first = nb.cells[0]
+    assert first.cell_type == "markdown", "cell 1 must be markdown"
+    text = first.source
+    low = text.lower()
+    assert re.match(r"\s*# \S", text), "cell 1 starts with a '# ' title"
+    assert "learning goal" in low, "cell 1 lists the learning goals"
+    assert "prerequisite" in low, "cell 1 lists the prerequisites"
+    assert "report" in low and re.search(r"§|appendix|app\.|section", low), \
+        "cell 1 names the report section it follows"
+    second = nb.cells[1]
+    assert second.cell_type == "code", "cell 2 must be the imports (a code cell)"
+    tree = ast.parse(second.source)
+    assert tree.body, "cell 2 is empty"
+    for node in tree.body:
+        assert isinstance(node, (ast.Import, ast.ImportFrom)), \
+            f"cell 2 holds only imports; found {type(node).__name__} on line {node.lineno}"
+        if isinstance(node, ast.ImportFrom):
+            assert all(a.name != "*" for a in node.names), "no 'import *'"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
+def test_executed_without_errors_and_clean_outputs(path):
+    nb = _read(path)
+    for i, cell in enumerate(nb.cells, start=1):
+        if cell.cell_type != "code" or not cell.source.strip():
+            continue
+        assert cell.get("execution_count") is not None, f"cell {i} has not been executed"
+        for out in cell.get("outputs", []):
+            assert out.get("output_type") != "error", \
+                f"cell {i} stores an error output: {out.get('ename')}: {out.get('evalue')}"
+        for text in _text_outputs(cell):
+            for name, pat in (("a path", PATH), ("a memory address", ADDRESS), ("a time", CLOCK)):
+                m = pat.search(text)
+                assert m is None, f"cell {i} output contains {name}: {m.group(0)!r}"
+
+
+def _exercises(nb):
+    """(solution index, graded index) pairs: each solution with the next tagged cell."""
+    pairs, pending = [], None
+    for i, cell in enumerate(nb.cells):
+        tags = _tags(cell)
+        if "solution" in tags:
+            pending = i
+        elif "graded" in tags:
+            if pending is not None:
+                pairs.append((pending, i))
+            pending = None
+    return pairs
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
+def test_exercises(path):
+    number = int(NAME.match(path.name).group(1)) if NAME.match(path.name) else -1
+    nb = _read(path)
+    graded = [i for i, c in enumerate(nb.cells) if "graded" in _tags(c)]
+    solutions = [i for i, c in enumerate(nb.cells) if "solution" in _tags(c)]
+    if number not in EXERCISE_NOTEBOOKS and not graded and not solutions:
+        pytest.skip(f"{path.name} has no exercises (not required)")
+    pairs = _exercises(nb)
+    if number in EXERCISE_NOTEBOOKS:
+        assert len(pairs) >= 2, f"{path.name} needs at least two exercises, has {len(pairs)}"
+    paired = {g for _, g in pairs}
+    for g in graded:
+        cell = nb.cells[g]
+        assert g in paired, f"graded cell {g + 1} has no solution cell before it"
+        assert cell.cell_type == "code", f"graded cell {g + 1} must be a code cell"
+        assert re.search(r"\bcheck\.\w+\.\w+\(", cell.source), \
+            f"graded cell {g + 1} must call a bblab.check function (check.<topic>.<name>(...))"
+        pts = cell.metadata.get("points", 1)
+        assert isinstance(pts, (int, float)) and not isinstance(pts, bool) and pts > 0, \
+            f"graded cell {g + 1}: points = {pts!r}; allowed: a positive number"
+        outs = "".join(_text_outputs(cell))
+        assert outs.strip().startswith(("✓", "✗")), \
+            f"graded cell {g + 1} must print a verdict line (✓ or ✗), got {outs[:60]!r}"
+        assert outs.strip().startswith("✓"), \
+            f"graded cell {g + 1}: the reference notebook's own solution must pass"
+    for s, g in pairs:
+        assert nb.cells[s].cell_type in ("code", "markdown")
+        assert s < g
