@@ -40,6 +40,8 @@ import numpy as np
 from scipy import optimize, stats
 
 __all__ = [
+    "EXAMPLE_LOG",
+    "LOGS_DIR",
     "LOG_COLUMNS",
     "Estimate",
     "FitResult",
@@ -55,6 +57,11 @@ __all__ = [
 #: Columns of a log CSV, in order: time (s), reference (m), applied voltage (V),
 #: measured spool position (m), measured beam angle (rad).
 LOG_COLUMNS = ("t_s", "r_m", "u_V", "x_m", "theta_rad")
+
+#: The folder of the shipped example logs (``data/logs``).
+LOGS_DIR = Path(__file__).resolve().parent.parent / "data" / "logs"
+#: The shipped SIMULATED closed-loop run (made by ``data/logs/make_example_logs.py``).
+EXAMPLE_LOG = LOGS_DIR / "simulated-closed-loop-steps.csv"
 
 GRAVITY = 9.8  # m/s^2, the report's g (§II); a log's metadata may override it
 
@@ -144,9 +151,7 @@ def load_log(path):
 
     Examples
     --------
-    >>> from pathlib import Path
-    >>> logs = Path(__file__).resolve().parent.parent / "data" / "logs"
-    >>> log = load_log(logs / "simulated-closed-loop-steps.csv")
+    >>> log = load_log(EXAMPLE_LOG)
     >>> log.simulated, round(log.rate_hz), len(log)
     (True, 100, 1001)
     """
@@ -479,9 +484,7 @@ def fit_motor(log, tau0=0.01, gain0=30.0, *, level=0.95):
 
     Examples
     --------
-    >>> from pathlib import Path
-    >>> log = load_log(Path(__file__).resolve().parent.parent / "data" / "logs"
-    ...                / "simulated-closed-loop-steps.csv")
+    >>> log = load_log(EXAMPLE_LOG)
     >>> fit = fit_motor(log)
     >>> fit["tau"].contains(log.metadata["true"]["tau_s"])
     True
@@ -644,9 +647,7 @@ def fit_rolling_gain(log, motor=None, rolling_gain0=1.8, *, segment_s=2.0, level
 
     Examples
     --------
-    >>> from pathlib import Path
-    >>> log = load_log(Path(__file__).resolve().parent.parent / "data" / "logs"
-    ...                / "simulated-closed-loop-steps.csv")
+    >>> log = load_log(EXAMPLE_LOG)
     >>> fit = fit_rolling_gain(log)
     >>> fit["rolling_gain"].contains(log.metadata["true"]["rolling_gain"])
     True

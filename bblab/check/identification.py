@@ -18,7 +18,7 @@ from .core import close, first_failure, fmt, numbers, verdict
 __all__ = ["EXAMPLE_LOG", "motor_time_constant", "system_inertia", "tau_interval",
            "torque_constant"]
 
-#: The shipped SIMULATED example log that notebook 03 fits.
+#: The shipped SIMULATED example log that notebook 03 fits (``bblab.identify.EXAMPLE_LOG``).
 EXAMPLE_LOG = (Path(__file__).resolve().parent.parent.parent / "data" / "logs"
                / "simulated-closed-loop-steps.csv")
 
