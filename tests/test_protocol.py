@@ -139,6 +139,7 @@ def test_line_builders_fit_and_round_trip():
     with pytest.raises(ValueError, match="finite"):
         P.nbar_line(float("nan"))
     assert P.ref_line(1e-133) == "REF 0"
+    assert P.gains_line([100, 1e-9, 1e-9, 1e-9]) == "K 100 0 0 0"   # below 1e-8: negligible
     assert P.lim_line("WDG", 250.0) == "LIM WDG 250"
     with pytest.raises(ValueError, match="LIM WDG = 250.5 is not allowed; allowed: an integer"):
         P.lim_line("WDG", 250.5)

@@ -670,10 +670,13 @@ def format_number(value, digits=7, max_decimals=9):
 
 
 def _fit(prefix, values, digits=7):
-    for d in range(digits, 0, -1):
-        line = " ".join([prefix, *(format_number(v, d) for v in values)])
-        if len(line) <= MAX_LINE:
-            return line
+    # keep every gain's relative precision as long as possible (fewer significant digits
+    # for all); only when even that cannot fit, round off the tiniest decimals
+    for dec in range(9, -1, -1):
+        for d in range(digits, 0, -1):
+            line = " ".join([prefix, *(format_number(v, d, dec) for v in values)])
+            if len(line) <= MAX_LINE:
+                return line
     raise ValueError(f"{prefix} {list(values)} does not fit in {MAX_LINE} characters")
 
 

@@ -1,0 +1,740 @@
+# rig/client.py - the host client: connect, handshake, commands, telemetry reader, step experiments
+"""The rig client: one API for the real rig and the simulated one.
+
+>>> from bblab.rig import Rig
+>>> with Rig.connect("sim", log_dir=False) as rig:      # or None (auto-detect), "COM3", a URL
+...     rig.set_design([13.9274, 3.2497, 0.6386, -0.0069])
+...     rig.set_limits(angle_rad=1.5)
+...     res = rig.step_experiment(0.05, duration_s=2.0)
+>>> round(res.metrics.final_value, 2), res.meta["source"]
+(0.05, 'sim rig')
+
+* :meth:`Rig.connect` opens the port (``"sim"`` runs :mod:`bblab.rig.simrig` in-process;
+  ``None`` means ``$BBLAB_PORT`` or auto-detection among :data:`~bblab.rig.ports.KNOWN_USB_IDS`),
+  waits for ``READY`` riding out the Uno's auto-reset (probing with ``VER`` if it never
+  comes), and checks the protocol version (:class:`VersionMismatch` says how to re-flash).
+* A background thread reads the stream: telemetry frames (lines starting with ``T``) go
+  to the log and the running experiment; other lines are the replies to the commands, in
+  order. Dropped frames (gaps in ``seq``) and corrupt ones (length, format, CRC) are counted.
+* :meth:`Rig.step_experiment` runs a closed-loop step and returns a
+  :class:`bblab.result.SimResult`, the simulator's result object, so the rig and the
+  simulation plot and compare with the same code. Every frame received is logged
+  (:mod:`bblab.rig.log`), and heartbeats keep the rig's watchdog fed while it is armed.
+* The motor is stopped (``STOP``) on close, on any error and on KeyboardInterrupt.
+
+Errors are typed: :class:`RigNotFound`, :class:`RigTimeout`, :class:`RigDisconnected`,
+:class:`ProtocolError`, :class:`VersionMismatch` (all :class:`RigError`).
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import threading
+import time
+
+import numpy as np
+import serial
+
+from ..result import SimResult
+from . import ports as _ports
+from . import protocol as P
+from .liveplot import LivePlot
+from .log import RunLog
+
+__all__ = [
+    "HEARTBEAT_US",
+    "REFLASH",
+    "ProtocolError",
+    "Rig",
+    "RigDisconnected",
+    "RigError",
+    "RigNotFound",
+    "RigTimeout",
+    "VersionMismatch",
+]
+
+HEARTBEAT_US = 50_000
+"""The client sends ``HB`` when 50 ms of board time pass without a host message while armed."""
+REFLASH = ("Re-flash the rig: open firmware/bblab_rig/bblab_rig.ino in the Arduino IDE (board "
+           "'Arduino Uno') and press Upload, or follow firmware/README.md.")
+"""How to fix a version mismatch."""
+
+
+class RigError(Exception):
+    """Base of the rig client's errors."""
+
+
+class RigNotFound(RigError):
+    """No rig on any candidate port."""
+
+
+class RigTimeout(RigError):
+    """The rig did not answer (handshake, reply or telemetry) in time."""
+
+
+class RigDisconnected(RigError):
+    """The link to the rig broke (cable pulled, board reset, simulated disconnect)."""
+
+
+class ProtocolError(RigError):
+    """An ``ERR`` reply or a line the protocol does not allow.
+
+    Attributes
+    ----------
+    code : int
+        The ``ERR`` code (0 when not an ``ERR``).
+    line : str
+        The command that was refused ('' when not known).
+    """
+
+    def __init__(self, message, code=0, line=""):
+        super().__init__(message)
+        self.code, self.line = code, line
+
+
+class VersionMismatch(RigError):
+    """The rig speaks another protocol version."""
+
+
+class _Pending:
+    __slots__ = ("callback", "event", "line", "reply")
+
+    def __init__(self, line, callback=None):
+        self.line, self.callback = line, callback
+        self.event, self.reply = threading.Event(), None
+
+
+class _Run:
+    """One recording: a step experiment (``settle`` then ``run``) or idle telemetry."""
+
+    def __init__(self, *, duration_s, reference, start, settle_s, log, step):
+        self.kind_step = step
+        self.duration_us = duration_s * 1e6
+        self.settle_us = settle_s * 1e6
+        self.reference, self.start = reference, start
+        self.phase = "settle" if settle_s > 0 else "run"
+        self.ref_now = start if settle_s > 0 else reference
+        self.log = log
+        self.t0_us = None          # board time of the first frame of the phase
+        self.ref_sent = False
+        self.frames, self.times, self.refs = [], [], []
+        self.events = []
+        self.done = threading.Event()
+        self.finished = False
+
+
+class Rig:
+    """A connected rig (real or simulated). Use :meth:`connect`, as a context manager.
+
+    Attributes
+    ----------
+    port : str
+        The port name (``"sim"``, a device or a URL).
+    protocol, firmware : int, str
+        The rig's versions from its ``READY``/``VER`` line.
+    frames, dropped, corrupt, bad_lines : int
+        Frames received; frames missing (``seq`` gaps); frames rejected (length, format,
+        CRC); other lines that are neither a frame nor a reply.
+    sim : bblab.rig.simrig.SimRig or None
+        The in-process simulated rig, for ``port="sim"``.
+    """
+
+    def __init__(self, ser, port, *, ready_timeout=P.READY_TIMEOUT_S, log_dir=None,
+                 reply_timeout=1.0):
+        self._ser = ser
+        self.port = port
+        self.sim = getattr(ser, "rig", None)
+        self.reply_timeout = float(reply_timeout)
+        self.log_dir = log_dir
+        self.frames = self.dropped = self.corrupt = self.bad_lines = 0
+        self.K, self.Nbar, self.reference = [0.0] * 4, 0.0, 0.0
+        self.settings = {}
+        self._wlock = threading.Lock()
+        self._state = threading.Lock()
+        self._pending = collections.deque()
+        self._error = None
+        self._closing = False
+        self._closed = False
+        self._run = None
+        self._log = None
+        self._last_seq = None
+        self._last_t_us = None
+        self._board_us = 0
+        self._last_sent_us = 0
+        self._armed = False
+        self._last_frame_wall = None
+        self._leftover = b""
+        self._partial = b""
+        self._corrupt_since = 0
+        self.last_log = None
+        self._idle = 0
+        self._poll = not getattr(ser, "returns_partial", False)
+        if self._poll:
+            ser.timeout = 0
+        try:
+            self.protocol, self.firmware = self._handshake(ready_timeout)
+        except BaseException:
+            self._close_port()
+            raise
+        self._reader = threading.Thread(target=self._read_loop, name=f"bblab-rig-{port}",
+                                        daemon=True)
+        self._reader.start()
+        try:
+            self.command("STOP")
+            self.command(P.tel_line(0))
+        except BaseException:
+            self.close()
+            raise
+
+    # -- connecting --------------------------------------------------------------------------
+    @classmethod
+    def connect(cls, port=None, *, ready_timeout=P.READY_TIMEOUT_S, log_dir=None, **sim_options):
+        """Connect to the rig; use the result as a context manager.
+
+        Parameters
+        ----------
+        port : str, optional
+            ``"sim"`` for the in-process simulated rig; a device (``"/dev/ttyACM0"``,
+            ``"COM3"``) or a pyserial URL (``"socket://127.0.0.1:5000"``); None: the
+            ``BBLAB_PORT`` environment variable, else auto-detection among the ports with a
+            known USB id (each probed with the handshake).
+        ready_timeout : float
+            How long to wait for ``READY`` after opening (s); then ``VER`` is tried.
+        log_dir : str or Path or False, optional
+            Folder of the telemetry logs (default ``data/logs``); False: no logs.
+        **sim_options
+            For ``"sim"``: ``seed``, ``lockstep`` (default True), ``speedup``, ``faults``,
+            ``x0``, ``variant``, ``plant_options``, ``noise_x_m``, ``noise_theta_rad``.
+
+        Returns
+        -------
+        Rig
+
+        Raises
+        ------
+        RigNotFound
+            Auto-detection found no rig.
+        RigTimeout
+            The port opened but nothing answered the handshake.
+        VersionMismatch
+            The rig runs firmware for another protocol version.
+        """
+        port = _ports.resolve_port(port)
+        if port is None:
+            return cls._autodetect(ready_timeout=ready_timeout, log_dir=log_dir)
+        try:
+            ser = _ports.open_port(port, sim_options=sim_options)
+        except serial.SerialException as e:
+            raise RigNotFound(f"cannot open port {port!r}: {e}") from e
+        return cls(ser, port, ready_timeout=ready_timeout, log_dir=log_dir)
+
+    @classmethod
+    def _autodetect(cls, **kw):
+        candidates = _ports.find_ports()
+        tried = []
+        for cand in candidates:
+            try:
+                ser = _ports.open_port(cand.device)
+            except serial.SerialException as e:
+                tried.append(f"{cand.device}: {e}")
+                continue
+            try:
+                return cls(ser, cand.device, ready_timeout=kw["ready_timeout"],
+                           log_dir=kw["log_dir"])
+            except VersionMismatch:
+                raise
+            except RigError as e:
+                tried.append(f"{cand.device}: {e}")
+        seen = ", ".join(f"{p.device} ({p.description})" for p in _ports.list_ports()) or "none"
+        known = ", ".join(str(u) for u in _ports.KNOWN_USB_IDS)
+        detail = ("; ".join(tried)) if tried else "no port has a known USB id"
+        raise RigNotFound(f"no rig found ({detail}). Ports seen: {seen}. Known USB ids: {known}. "
+                          f"Plug the rig in, name its port (Rig.connect('COM3') or "
+                          f"${_ports.ENV_PORT}), or use the simulated rig: Rig.connect('sim').")
+
+    def _read(self):
+        """What the port has (up to 4 kB). A port that returns early with what it has
+        (the in-process sim) blocks up to its timeout; a pyserial port is polled with a
+        zero timeout and a short, growing sleep, because pyserial's read(n) waits for all n
+        bytes and socket:// reports at most 1 byte waiting."""
+        data = self._ser.read(4096)
+        if data or not self._poll:
+            self._idle = 0
+            return data
+        self._idle += 1
+        time.sleep(min(0.004, 0.0005 * self._idle))
+        return data
+
+    def _handshake(self, ready_timeout):
+        ser, buf = self._ser, b""
+        deadline = time.monotonic() + ready_timeout
+        probed = False
+        while True:
+            try:
+                buf += self._read()
+            except (serial.SerialException, OSError) as e:
+                raise RigDisconnected(f"{self.port}: the link broke during the handshake: {e}") from e
+            *lines, buf = buf.split(b"\n")
+            for i, raw in enumerate(lines):
+                line = raw.rstrip(b"\r")
+                if line.startswith(b"READY") or (probed and line.startswith(b"VER ")):
+                    proto, fw = P.parse_version(line)
+                    if proto != P.PROTOCOL_VERSION:
+                        raise VersionMismatch(
+                            f"the rig on {self.port} runs firmware {fw} for protocol {proto}; this "
+                            f"bblab speaks protocol {P.PROTOCOL_VERSION} (firmware "
+                            f"{P.FIRMWARE_VERSION}). {REFLASH}")
+                    self._leftover = b"\n".join(lines[i + 1:] + [buf])
+                    return proto, fw
+            if time.monotonic() > deadline:
+                if probed:
+                    raise RigTimeout(f"no READY from {self.port} within {ready_timeout:g} s and no "
+                                     "answer to VER: is the bblab sketch on the board, at "
+                                     f"{P.BAUDRATE} baud? {REFLASH}")
+                ser.write(b"VER\n")
+                probed = True
+                deadline = time.monotonic() + 1.0
+
+    # -- commands ----------------------------------------------------------------------------
+    def _send(self, line, callback=None):
+        with self._wlock:
+            if self._error is not None:
+                raise self._error
+            p = _Pending(line, callback)
+            self._pending.append(p)
+            try:
+                self._ser.write(line.encode("ascii") + b"\n")
+            except (serial.SerialException, OSError) as e:
+                self._pending.remove(p)
+                self._fail(RigDisconnected(f"{self.port}: writing {line!r} failed: {e}"))
+                raise self._error from e
+            self._last_sent_us = self._board_us
+        return p
+
+    def command(self, line, timeout=None):
+        """Send one command line and wait for its reply.
+
+        Parameters
+        ----------
+        line : str
+            A command of PROTOCOL.md, e.g. ``"REF 0.05"``.
+        timeout : float, optional
+            Seconds to wait (default 1 s).
+
+        Returns
+        -------
+        bblab.rig.protocol.Reply
+
+        Raises
+        ------
+        ProtocolError
+            The rig answered ``ERR``.
+        RigTimeout
+            No reply in time.
+        """
+        p = self._send(line)
+        if not p.event.wait(self.reply_timeout if timeout is None else timeout):
+            if self._error is not None:
+                raise self._error
+            raise RigTimeout(f"no reply from {self.port} to {line!r} within "
+                             f"{self.reply_timeout if timeout is None else timeout:g} s")
+        if p.reply is None:
+            raise self._error or RigDisconnected(f"{self.port}: link closed")
+        if p.reply.kind == "ERR":
+            raise ProtocolError(f"the rig refused {line!r}: {p.reply.text}", p.reply.code, line)
+        return p.reply
+
+    def version(self):
+        """``(protocol, firmware)`` asked afresh with ``VER``."""
+        return P.parse_version(self.command("VER").text)
+
+    def stats(self):
+        """The rig's ``STAT`` counters: ``ovr``, ``maxus``, ``rxerr``, ``frames``."""
+        return P.parse_stat(self.command("STAT").text)
+
+    def set_design(self, design, Nbar=None):
+        """Upload state-feedback gains and Nbar.
+
+        Parameters
+        ----------
+        design : bblab.design.StateFeedback or array_like, shape (4,)
+            A design (its ``K`` and ``Nbar``) or the gains K (V/m, V·s/m, V/rad, V·s/rad).
+        Nbar : float, optional
+            Reference gain (V/m); default the design's, else K[0] (the report's rule).
+
+        Raises
+        ------
+        ValueError
+            Not four finite gains (e.g. an integral design, which the firmware lacks).
+        """
+        if hasattr(design, "K") and hasattr(design, "Nbar"):
+            K, Nbar = design.K, (design.Nbar if Nbar is None else Nbar)
+        else:
+            K = design
+        K = [float(k) for k in np.asarray(K, dtype=float).reshape(-1)]
+        if len(K) != 4:
+            raise ValueError(f"K has {len(K)} entries; allowed: 4 (x, x_dot, theta, theta_dot) — "
+                             "the firmware runs u = Nbar r - K x only")
+        Nbar = float(K[0] if Nbar is None else Nbar)
+        self.command(P.gains_line(K))
+        self.command(P.nbar_line(Nbar))
+        self.K = [P.parse_number(v) for v in P.gains_line(K).split()[1:]]
+        self.Nbar = P.parse_number(P.nbar_line(Nbar).split()[1])
+
+    def set_reference(self, r):
+        """Set the reference position r (m from the beam centre, \\|r\\| ≤ 0.5)."""
+        self.command(P.ref_line(r))
+        self.reference = float(r)
+
+    def set_limits(self, *, volts=None, angle_rad=None, watchdog_ms=None, echo_us=None):
+        """Set the safety limits (V, rad, ms, µs); None leaves one unchanged."""
+        for which, v in (("V", volts), ("TH", angle_rad), ("WDG", watchdog_ms), ("ECHO", echo_us)):
+            if v is not None:
+                self.command(P.lim_line(which, v))
+                self.settings[f"LIM {which}"] = v
+
+    def calibrate(self, *, tilt_mv=None, ping_mm=None):
+        """Set the tilt sensor's level output (mV) and the PING-to-centre distance (mm)."""
+        for which, v in (("TILT", tilt_mv), ("PING", ping_mm)):
+            if v is not None:
+                self.command(P.cal_line(which, v))
+                self.settings[f"CAL {which}"] = v
+
+    def set_filter(self, alpha):
+        """Set the velocity filter coefficient α (0 ≤ α < 1)."""
+        self.command(P.filt_line(alpha))
+        self.settings["FILT"] = alpha
+
+    def stop(self):
+        """Motor off, mode idle (``STOP``)."""
+        self.command("STOP")
+
+    # -- the reader thread -------------------------------------------------------------------
+    def _fail(self, err):
+        with self._state:
+            if self._error is None:
+                self._error = err
+        while self._pending:
+            self._pending.popleft().event.set()
+        run = self._run
+        if run is not None and not run.finished:
+            run.done.set()
+        if self._log is not None and not self._log.closed:
+            self._log.close(status=f"error: {err}", counts=self.counts())
+
+    def _read_loop(self):
+        buf = self._leftover
+        while not self._closing:
+            if buf:
+                data, buf = buf, b""
+            else:
+                try:
+                    data = self._read()
+                except (serial.SerialException, OSError, TypeError, AttributeError) as e:
+                    if not self._closing:
+                        self._fail(RigDisconnected(
+                            f"the link to the rig on {self.port} broke: {e}. The rig's watchdog "
+                            f"stops the motor within its LIM WDG (250 ms by default)."))
+                    return
+                if not data:
+                    continue
+            self._partial += data
+            *lines, self._partial = self._partial.split(b"\n")
+            for line in lines:
+                try:
+                    self._on_line(line)
+                except RigError as e:
+                    self._fail(e)
+                    return
+            if len(self._partial) > 4 * P.FRAME_LEN:
+                self.bad_lines += 1
+                self._partial = b""
+
+    def _on_line(self, line):
+        if line.startswith(b"T"):
+            try:
+                frame = P.Frame.decode(line)
+            except P.FrameError as e:
+                self.corrupt += 1
+                self._corrupt_since += 1
+                if self._run is not None:
+                    self._run.events.append((self._run_time(), "corrupt", e.reason))
+                return
+            self._on_frame(frame)
+            return
+        reply = P.parse_reply(line)
+        if reply.kind == "READY":
+            raise RigDisconnected(f"the rig on {self.port} reset unexpectedly (it printed READY); "
+                                  "power or cable trouble?")
+        if reply.kind == "OTHER":
+            self.bad_lines += 1
+            return
+        if not self._pending:
+            self.bad_lines += 1
+            return
+        p = self._pending.popleft()
+        p.reply = reply
+        if p.callback is not None:
+            p.callback(reply)
+        p.event.set()
+
+    def _run_time(self):
+        run = self._run
+        if run is None or run.t0_us is None:
+            return 0.0
+        return (self._board_us - run.t0_us) * 1e-6
+
+    def _on_frame(self, f):
+        self.frames += 1
+        self._last_frame_wall = time.monotonic()
+        if self._last_seq is not None:
+            # frames missing from seq that did not even arrive corrupt were lost
+            lost = max(0, ((f.seq - self._last_seq - 1) & 0xFFFF) - self._corrupt_since)
+            if lost:
+                self.dropped += lost
+                if self._run is not None:
+                    self._run.events.append((self._run_time(), "dropped", f"{lost} frame(s)"))
+        self._last_seq = f.seq
+        self._corrupt_since = 0
+        if self._last_t_us is not None:
+            self._board_us += (f.t_us - self._last_t_us) & 0xFFFFFFFF
+        self._last_t_us = f.t_us
+        self._armed = bool(f.flags & P.Flag.ARMED)
+        run = self._run
+        if run is not None and not run.finished:
+            self._run_frame(run, f)
+        else:
+            log = self._ensure_log()
+            if log is not None:
+                log.write(f, time_s=self._board_us * 1e-6, r_m=self.reference,
+                          phase="after" if run is not None else "idle")
+        if self._armed and self._board_us - self._last_sent_us >= HEARTBEAT_US and not self._error:
+            self._send("HB")
+
+    def _ensure_log(self):
+        if self.log_dir is False:
+            return None
+        if self._log is None or self._log.closed:
+            self._log = RunLog(self.log_dir, meta=self._meta(purpose="telemetry"))
+        return self._log
+
+    def _run_frame(self, run, f):
+        if run.t0_us is None:
+            run.t0_us = self._board_us
+        t_us = self._board_us - run.t0_us
+        if run.log is not None:
+            run.log.write(f, time_s=t_us * 1e-6, r_m=run.ref_now, phase=run.phase)
+        if run.phase == "settle":
+            if t_us >= run.settle_us and not run.ref_sent:
+                run.ref_sent = True
+
+                def switched(reply, run=run):
+                    run.phase, run.t0_us, run.ref_now = "run", None, run.reference
+                self._send(P.ref_line(run.reference), callback=switched)
+                self.reference = run.reference
+            return
+        faults = f.flags & int(P.FAULT_FLAGS)
+        if faults and not (run.frames and run.frames[-1].flags & faults == faults):
+            run.events.append((t_us * 1e-6, "fault", "+".join(P.flag_names(faults))))
+        run.frames.append(f)
+        run.times.append(t_us * 1e-6)
+        run.refs.append(run.ref_now)
+        if t_us >= run.duration_us:
+            run.finished = True
+            if run.kind_step:
+                self._send("STOP")
+            self._send(P.tel_line(0))
+            run.done.set()
+
+    # -- experiments -------------------------------------------------------------------------
+    def counts(self):
+        """Frames received, dropped, corrupt, and other bad lines, as a dict."""
+        return {"frames": self.frames, "dropped": self.dropped, "corrupt": self.corrupt,
+                "bad_lines": self.bad_lines}
+
+    def _meta(self, **more):
+        m = {"port": self.port, "source": "sim rig" if self.sim is not None else "rig",
+             "protocol": self.protocol, "firmware": self.firmware, "K": list(self.K),
+             "Nbar": self.Nbar, "settings": dict(self.settings), "rate_hz": P.RATE_HZ,
+             "sim": self.sim.config() if self.sim is not None else None,
+             "seed": self.sim.seed if self.sim is not None else None}
+        m.update(more)
+        return m
+
+    def _record(self, *, duration_s, reference, start, settle_s, step, live, stall_s, purpose):
+        if self._run is not None and not self._run.finished:
+            raise RigError("a recording is already running")
+        if self._log is not None and not self._log.closed:
+            self._log.close(status="ok", counts=self.counts())
+        meta = self._meta(purpose=purpose, reference=reference, start=start, settle_s=settle_s,
+                          duration_s=duration_s)
+        log = None if self.log_dir is False else RunLog(self.log_dir, meta=meta)
+        self._log = log
+        run = _Run(duration_s=duration_s, reference=reference, start=start, settle_s=settle_s,
+                   log=log, step=step)
+        plot = LivePlot(duration_s) if live else None
+        try:
+            self.command(P.tel_line(0))
+            if step:
+                self.command("STOP")
+                self.command(P.ref_line(run.ref_now))
+                self.reference = run.ref_now
+                self.command(P.mode_line("CL"))
+            self._run = run
+            if step:
+                self.command("START")
+            self.command(P.tel_line(1))
+            started = time.monotonic()
+            while not run.done.wait(0.05):
+                if self._error is not None:
+                    break
+                last = max(started, self._last_frame_wall or started)
+                if time.monotonic() - last > stall_s:
+                    at = f"at run time {run.times[-1]:.2f} s" if run.times else "before the run"
+                    raise RigTimeout(f"no telemetry from {self.port} for {stall_s:g} s ({at})")
+                if plot is not None and run.frames:
+                    plot.update(*self._run_arrays(run, plot=True))
+            if self._error is not None:
+                raise self._error
+        except BaseException as e:
+            self._emergency_stop()
+            if log is not None and not log.closed:
+                log.close(status=f"error: {e!r}", counts=self.counts(), events=run.events)
+            if isinstance(e, RigDisconnected) and run.frames:
+                raise RigDisconnected(f"{e} Recorded {len(run.frames)} frames up to run time "
+                                      f"{run.times[-1]:.2f} s; the log holds every frame "
+                                      f"received: {log.path if log else '(logging off)'}") from e
+            raise
+        finally:
+            if plot is not None and run.frames:
+                plot.update(*self._run_arrays(run, plot=True), force=True)
+        if log is not None:
+            log.write_meta(counts=self.counts(), events=run.events)
+        return run
+
+    @staticmethod
+    def _run_arrays(run, plot=False):
+        n = min(len(run.frames), len(run.times), len(run.refs))
+        frames, t, r = run.frames[:n], np.array(run.times[:n]), np.array(run.refs[:n])
+        si = [f.si() for f in frames]
+        x = np.array([s["x"] for s in si])
+        u = np.array([s["u"] for s in si])
+        if plot:
+            return t, x, r, u
+        return t, si, r
+
+    def step_experiment(self, reference=0.05, duration_s=3.0, *, start=None, settle_s=None,
+                        live=False, stall_s=1.0):
+        """Run a closed-loop step on the rig and return it as a SimResult.
+
+        The loop runs the gains of :meth:`set_design`. Without ``start`` the reference is
+        set to ``reference`` before the motor is armed (the step of ``bblab.simulate`` from
+        a spool at rest); with ``start`` the loop first holds the spool at ``start`` for
+        ``settle_s``, then steps. Time 0 is the first control step that uses ``reference``.
+
+        Parameters
+        ----------
+        reference : float
+            Step target (m from the beam centre).
+        duration_s : float
+            Length of the recorded step (s), > 0.
+        start : float, optional
+            Position to hold before the step (m).
+        settle_s : float, optional
+            How long to hold ``start`` (s); default 2 s when ``start`` is given.
+        live : bool
+            Show a live plot (throttled to 5 Hz; in Jupyter it updates in place).
+        stall_s : float
+            Raise :class:`RigTimeout` when no frame arrives for this long (wall s).
+
+        Returns
+        -------
+        bblab.result.SimResult
+            States are the firmware's estimates (x̂, dx̂/dt, θ̂, dθ̂/dt); ``measured`` holds
+            ``x_meas_m``, ``theta_meas_rad`` and the raw ``adc``, ``echo_us``, ``flags``,
+            ``seq``; ``events`` the faults, dropped and corrupt frames; ``meta`` the gains,
+            versions, settings, counts and the log file.
+
+        Raises
+        ------
+        RigDisconnected, RigTimeout, ProtocolError
+            The motor has been sent ``STOP`` (if the link still works) and the log is
+            complete to the last frame received.
+        """
+        if not (duration_s > 0 and np.isfinite(duration_s)):
+            raise ValueError(f"duration_s = {duration_s!r} is out of range; allowed: finite and > 0 (s)")
+        P.ref_line(reference)
+        if start is not None:
+            P.ref_line(start)
+        settle = (2.0 if start is not None else 0.0) if settle_s is None else float(settle_s)
+        if settle < 0:
+            raise ValueError(f"settle_s = {settle_s!r} is out of range; allowed: >= 0 (s)")
+        run = self._record(duration_s=duration_s, reference=float(reference),
+                           start=float(reference if start is None else start), settle_s=settle,
+                           step=True, live=live, stall_s=stall_s, purpose="step_experiment")
+        t, si, r = self._run_arrays(run)
+        states = np.array([[s["x"], s["xd"], s["th"], s["thd"]] for s in si]).reshape(-1, 4)
+        u = np.array([s["u"] for s in si])
+        measured = {k: np.array([s[k] for s in si], dtype=float) for k in ("xm", "thm")}
+        measured = {"x_meas_m": measured["xm"], "theta_meas_rad": measured["thm"]}
+        for k in ("adc", "echo_us", "flags", "seq"):
+            measured[k] = np.array([s[k] for s in si], dtype=float)
+        meta = self._meta(purpose="step_experiment", reference=float(reference), start=start,
+                          settle_s=settle, duration_s=float(duration_s), counts=self.counts())
+        if run.log is not None:
+            meta["log"] = str(run.log.path)
+        self.last_log = run.log
+        return SimResult.from_arrays(t, states, u, r, measured, run.events, meta)
+
+    def record(self, duration_s=1.0, *, stall_s=1.0):
+        """Record idle telemetry (motor off) for ``duration_s`` of board time.
+
+        Returns
+        -------
+        list of bblab.rig.protocol.Frame
+        """
+        run = self._record(duration_s=duration_s, reference=self.reference, start=self.reference,
+                           settle_s=0.0, step=False, live=False, stall_s=stall_s,
+                           purpose="record")
+        return list(run.frames)
+
+    # -- closing -----------------------------------------------------------------------------
+    def _emergency_stop(self):
+        with contextlib.suppress(Exception):     # best effort on the way out
+            if self._error is None:
+                self._send("STOP")
+                self._send(P.tel_line(0))
+
+    def _close_port(self):
+        with contextlib.suppress(Exception):
+            self._ser.close()
+
+    def close(self):
+        """Stop the motor (``STOP``, ``TEL 0``), stop the reader, close the port and the log."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._error is None and getattr(self, "_reader", None) is not None:
+            try:
+                self.command("STOP", timeout=0.5)
+                self.command(P.tel_line(0), timeout=0.5)
+            except RigError:
+                pass
+        self._closing = True
+        if getattr(self, "_reader", None) is not None:
+            self._reader.join(timeout=2.0)
+        self._close_port()
+        if self._log is not None and not self._log.closed:
+            self._log.close(status="ok" if self._error is None else f"error: {self._error}",
+                            counts=self.counts())
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close()
+
+    def __repr__(self):
+        return (f"Rig(port={self.port!r}, protocol={self.protocol}, firmware={self.firmware!r}, "
+                f"frames={self.frames}, dropped={self.dropped}, corrupt={self.corrupt})")

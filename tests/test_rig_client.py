@@ -1,0 +1,268 @@
+"""The rig client end to end against the simulated rig (in-process, socket://, pty).
+
+Pinned numbers come from the report (Nbar = K[0] removes the steady-state error, peak
+motor voltage "around 1 V" for the 0.05 m step), from PROTOCOL.md (100 Hz, frame
+layout) and from the simulated rig's own bookkeeping of the faults it injected.
+"""
+import json
+import os
+import types
+
+import numpy as np
+import pytest
+import serial
+
+from bblab import design, model
+from bblab.result import SimResult
+from bblab.rig import (
+    ProtocolError,
+    Rig,
+    RigDisconnected,
+    RigNotFound,
+    RigTimeout,
+    VersionMismatch,
+    ports,
+)
+from bblab.rig import protocol as P
+from bblab.rig.log import load_log
+from bblab.rig.simrig import SimRig, SimSerial, SimServer
+
+DESIGN = design.place(model.linear(), [-6 + 6j, -6 - 6j, -20, -60])
+
+
+@pytest.fixture(autouse=True)
+def _no_env_port(monkeypatch, tmp_path):
+    monkeypatch.delenv("BBLAB_PORT", raising=False)
+    monkeypatch.setenv("BBLAB_LOG_DIR", str(tmp_path / "logs"))
+
+
+def _step(rig, duration_s=1.5, **kw):
+    rig.set_design(DESIGN)
+    rig.set_limits(angle_rad=1.5)
+    return rig.step_experiment(0.05, duration_s=duration_s, **kw)
+
+
+def _check_step(res, duration_s):
+    assert isinstance(res, SimResult)
+    assert res.time[0] == 0.0 and res.time[-1] == pytest.approx(duration_s, abs=0.011)
+    assert np.allclose(np.diff(res.time), 0.01)               # 100 Hz board time
+    m = res.metrics
+    # Nbar = K[0]: no steady-state error (report §III); 2 mm = PING noise and 2 % band
+    assert m.final_value == pytest.approx(0.05, abs=2e-3)
+    assert 0.3 < m.peak_control_V < 1.2                       # "around 1 V", well under 12 V
+    assert np.all(res.reference == 0.05)
+    assert not res.events
+
+
+def test_sim_in_process_step(tmp_path):
+    with Rig.connect("sim") as rig:
+        assert (rig.protocol, rig.firmware) == (1, "1.0.0")
+        res = _step(rig)
+        assert rig.counts() == {"frames": 151, "dropped": 0, "corrupt": 0, "bad_lines": 0}
+        stat = rig.stats()
+        assert stat["frames"] == 151 and stat["ovr"] == 0 and stat["rxerr"] == 0
+    _check_step(res, 1.5)
+    assert res.meta["source"] == "sim rig" and res.meta["K"] == pytest.approx(DESIGN.K, rel=1e-5)
+    assert rig.sim.core.armed is False and rig.sim.core.s.mode == "IDLE"   # STOP on close
+
+
+def test_sim_over_socket_end_to_end():
+    with SimServer(SimRig(seed=4), speedup=10) as srv:
+        assert srv.url.startswith("socket://127.0.0.1:")
+        with Rig.connect(srv.url) as rig:
+            res = _step(rig)
+            assert rig.dropped == 0 and rig.corrupt == 0
+        assert srv.connections == 1
+    _check_step(res, 1.5)
+    assert res.meta["source"] == "rig" and res.meta["port"] == srv.url
+
+
+@pytest.mark.skipif(os.name != "posix", reason="pty is POSIX only")
+def test_sim_over_pty_resets_on_each_open():
+    with SimServer(SimRig(seed=5), speedup=10, pty=True) as srv:
+        assert srv.url.startswith("/dev/")
+        for _ in range(2):
+            with Rig.connect(srv.url) as rig:
+                _check_step(_step(rig, 1.0), 1.0)
+        assert srv.connections == 2
+
+
+def test_deterministic_seeded_run():
+    def run(seed):
+        with Rig.connect("sim", seed=seed) as rig:
+            return _step(rig, 1.0)
+    a, b, c = run(7), run(7), run(8)
+    assert np.array_equal(a.states, b.states) and np.array_equal(a.control, b.control)
+    assert np.array_equal(a.measured["adc"], b.measured["adc"])
+    assert not np.array_equal(a.measured["echo_us"], c.measured["echo_us"])
+
+
+def test_log_on_disk_matches_the_result(tmp_path):
+    with Rig.connect("sim", seed=3) as rig:
+        res = _step(rig, 1.0)
+        path = rig.last_log.path
+    assert path.parent == tmp_path / "logs" and path.name.startswith("session-")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert meta["firmware"] == "1.0.0" and meta["seed"] == 3
+    assert meta["K"] == pytest.approx(DESIGN.K, rel=1e-5) and meta["Nbar"] == pytest.approx(
+        DESIGN.Nbar, rel=1e-5)
+    assert meta["start_time"] < meta["end_time"] and meta["status"] == "ok"
+    back = load_log(path)
+    assert np.array_equal(back.time, res.time) and np.array_equal(back.states, res.states)
+    assert np.array_equal(back.control, res.control)
+    # every frame received is in the log, in order
+    seq = load_log(path, phases=None).measured["seq"]
+    assert np.array_equal(seq, np.arange(seq.size))
+
+
+def test_disconnect_mid_experiment_is_clear_and_the_log_is_complete():
+    with Rig.connect("sim", faults="disconnect=0.5") as rig:
+        rig.set_design(DESIGN)
+        rig.set_limits(angle_rad=1.5)
+        with pytest.raises(RigDisconnected, match="broke.*watchdog.*Recorded 50 frames"):
+            rig.step_experiment(0.05, duration_s=3.0)
+        path = rig.last_log.path if rig.last_log else rig._log.path
+        received = rig.frames
+    assert received == 50                      # board time 0 … 0.49 s, lockstep
+    back = load_log(path, phases=None)
+    assert back.time.size == received
+    assert np.array_equal(back.measured["seq"], np.arange(50))
+    assert json.loads(path.with_suffix(".json").read_text())["status"].startswith("error")
+
+
+def test_dropped_and_corrupt_frames_are_counted():
+    with Rig.connect("sim", seed=11, faults="drop=0.05,corrupt=0.05") as rig:
+        res = _step(rig, 2.0)
+        injected = (rig.sim.dropped, rig.sim.corrupted)
+        counts = rig.counts()
+    assert injected[0] > 3 and injected[1] > 3
+    assert (counts["dropped"], counts["corrupt"]) == injected
+    kinds = [e[1] for e in res.events]
+    assert kinds.count("corrupt") == injected[1]
+    assert res.time.size + injected[0] + injected[1] in (201, 202)   # the last may be lost
+    assert res.meta["counts"]["dropped"] == injected[0]
+
+
+def test_autodetect_with_faked_list_ports(monkeypatch):
+    with SimServer(speedup=10) as srv:
+        opened = []
+        real_open = ports.open_port
+
+        def spy(port, **kw):
+            opened.append(port)
+            return real_open(port, **kw)
+
+        fake = [types.SimpleNamespace(device="socket://127.0.0.1:9", vid=0x1234, pid=0x5678,
+                                      description="a GPS"),
+                types.SimpleNamespace(device=srv.url, vid=0x2341, pid=0x0043,
+                                      description="Arduino Uno")]
+        monkeypatch.setattr(serial.tools.list_ports, "comports", lambda: fake)
+        monkeypatch.setattr(ports, "open_port", spy)
+        assert [p.device for p in ports.find_ports()] == [srv.url]
+        with Rig.connect() as rig:
+            assert rig.port == srv.url
+        assert opened == [srv.url]            # the unknown-id port is never opened
+
+
+def test_autodetect_finds_nothing(monkeypatch):
+    fake = [types.SimpleNamespace(device="/dev/ttyS0", vid=None, pid=None, description="n/a")]
+    monkeypatch.setattr(serial.tools.list_ports, "comports", lambda: fake)
+    with pytest.raises(RigNotFound, match=r"no rig found.*/dev/ttyS0.*2341:0043.*Rig.connect\('sim'\)"):
+        Rig.connect()
+
+
+def test_env_var_names_the_port(monkeypatch):
+    monkeypatch.setenv("BBLAB_PORT", "sim")
+    with Rig.connect() as rig:
+        assert rig.port == "sim" and rig.sim is not None
+
+
+def test_known_usb_ids_are_data():
+    ids = {(u.vid, u.pid) for u in ports.KNOWN_USB_IDS}
+    assert ids == {(0x2341, 0x0043), (0x2341, 0x0001), (0x2A03, 0x0043), (0x1A86, 0x7523),
+                   (0x0403, 0x6001)}
+
+
+def test_version_mismatch_says_how_to_reflash():
+    ser = serial.serial_for_url("loop://", timeout=0.02)
+    ser.write(b"garbage from the bootloader\nREADY proto=2 fw=2.0.0\n")
+    with pytest.raises(VersionMismatch, match=r"protocol 2.*speaks protocol 1.*[Rr]e-flash.*"
+                                              r"firmware/README.md"):
+        Rig(ser, "loop://")
+    assert not ser.is_open
+
+
+def test_no_ready_and_no_ver_times_out():
+    ser = serial.serial_for_url("loop://", timeout=0.02)     # echoes "VER" back: not a reply
+    with pytest.raises(RigTimeout, match="no READY.*no answer to VER"):
+        Rig(ser, "loop://", ready_timeout=0.1)
+
+
+def test_rig_that_did_not_reset_answers_ver():
+    port = SimSerial(SimRig(), timeout=0.02)
+    assert port.readline().startswith(b"READY")              # READY already gone
+    with Rig(port, "sim", ready_timeout=0.1) as rig:
+        assert rig.firmware == "1.0.0"
+
+
+def test_bad_commands_raise_protocol_error_and_the_rig_keeps_running():
+    with Rig.connect("sim") as rig:
+        with pytest.raises(ProtocolError, match=r"refused 'REF 0.7': ERR 3 out of range") as e:
+            rig.command("REF 0.7")
+        assert e.value.code == 3
+        with pytest.raises(ProtocolError, match="ERR 1"):
+            rig.command("FLY")
+        assert rig.version() == (1, "1.0.0")
+        assert rig.stats()["rxerr"] == 2
+        _check_step(_step(rig, 1.0), 1.0)
+
+
+def test_input_errors_name_the_field():
+    with Rig.connect("sim") as rig:
+        with pytest.raises(ValueError, match="K has 5 entries"):
+            rig.set_design([1, 2, 3, 4, 5])
+        with pytest.raises(ValueError, match="REF = 0.6 is out of range"):
+            rig.step_experiment(0.6)
+        with pytest.raises(ValueError, match="duration_s = -1 is out of range"):
+            rig.step_experiment(0.05, duration_s=-1)
+
+
+def test_keyboard_interrupt_stops_the_motor(monkeypatch):
+    from bblab.rig import liveplot
+
+    calls = []
+
+    def interrupt(self, *a, **k):
+        calls.append(1)
+        if len(calls) > 1:
+            raise KeyboardInterrupt
+        return True
+
+    monkeypatch.setattr(liveplot.LivePlot, "update", interrupt)
+    with Rig.connect("sim", lockstep=False, speedup=5) as rig:
+        rig.set_design(DESIGN)
+        rig.set_limits(angle_rad=1.5)
+        with pytest.raises(KeyboardInterrupt):
+            rig.step_experiment(0.05, duration_s=5.0, live=True)
+        core = rig.sim.core
+        assert not core.armed and core.s.mode == "IDLE"      # STOP went out at once
+        assert rig.version() == (1, "1.0.0")                 # and the link still works
+
+
+def test_settle_then_step_and_live_plot_headless():
+    with Rig.connect("sim", seed=2) as rig:
+        rig.set_design(DESIGN)
+        rig.set_limits(angle_rad=1.5)
+        res = rig.step_experiment(0.02, duration_s=1.5, start=0.0, settle_s=0.5, live=True)
+    assert res.reference[0] == 0.02 and res.x[0] == pytest.approx(0.0, abs=1.5e-3)
+    assert res.metrics.final_value == pytest.approx(0.02, abs=2e-3)
+    assert not res.events
+
+
+def test_record_idle_telemetry_runs_at_100_hz():
+    with Rig.connect("sim") as rig:
+        frames = rig.record(0.5)
+    t = np.array([f.t_us for f in frames])
+    assert len(frames) == 51 and np.all(np.diff(t) == P.PERIOD_US)
+    assert all(not f.flags & P.Flag.ARMED for f in frames)
+    assert all(P.echo_valid(f.echo_us) for f in frames)
