@@ -91,7 +91,7 @@ def test_diagnose(capsys):
 
 
 def test_diagnose_problem_exits_1(monkeypatch, capsys):
-    monkeypatch.setattr(serial.tools.list_ports, "comports", lambda: [])
+    monkeypatch.setattr(serial.tools.list_ports, "comports", list)
     assert main(["rig", "diagnose", "--port", "socket://127.0.0.1:1"]) == 1
     assert "PROBLEM" in capsys.readouterr().out
 

@@ -19,7 +19,7 @@ import json
 import os
 import sys
 
-__all__ = ["register", "run", "run_ports", "run_serve", "run_step", "run_diagnose"]
+__all__ = ["register", "run", "run_diagnose", "run_ports", "run_serve", "run_step"]
 
 
 def _port_default():
