@@ -36,10 +36,12 @@ from .metrics import StepMetrics, step_metrics
 __all__ = [
     "FAST_POLES",
     "REPORT_SPECS",
+    "Assessment",
     "RobustnessMap",
     "SpecVerdict",
     "Specs",
     "TuningStep",
+    "assess",
     "dominant_poles",
     "draw_spec_bands",
     "evaluate_specs",
@@ -719,6 +721,143 @@ def robustness_map(k_position, k_angle, *, base_K=None, runs=12, spread=0.1, see
             "duration_s": float(duration_s), "amplitude": float(amplitude),
             "blocks": None if blocks is None else blocks.to_dict()}
     return RobustnessMap(kx, ka, base_K, stable, passed, med_os, med_ts, int(runs), meta)
+
+
+# --- assessing one controller on the realistic loop ---------------------------------------
+
+
+@dataclass(frozen=True)
+class Assessment:
+    """One controller on a (realistic) loop: a nominal run and a Monte-Carlo batch.
+
+    Attributes
+    ----------
+    nominal : StepMetrics
+        The run on the nominal plant (Ts, OS relative to the final value; e_ss to the reference).
+    fell_nominal : bool
+        Whether the nominal spool left the beam.
+    runs : int
+        Monte-Carlo runs.
+    fell_fraction : float
+        Fraction of runs whose spool left the beam (1).
+    accurate_fraction : float
+        Fraction of runs that end within ±``tolerance`` of the reference (1).
+    median_abs_error : float
+        Median |steady-state error| over the runs that stayed on the beam (fraction of the step).
+    median_settling_s : float
+        Median settling time over the runs that stayed on the beam (s).
+    tolerance : float
+        The accuracy band (fraction of the step).
+    """
+
+    nominal: StepMetrics
+    fell_nominal: bool
+    runs: int
+    fell_fraction: float
+    accurate_fraction: float
+    median_abs_error: float
+    median_settling_s: float
+    tolerance: float
+
+    #: Column titles matching :meth:`row`.
+    HEADER = (f"{'controller':26s} {'Ts':>6s} {'OS':>7s} {'e_ss':>7s} {'|u|max':>7s}   "
+              f"{'accurate':>8s} {'med |e|':>8s} {'fell':>5s}")
+
+    def row(self, name):
+        """One fixed-precision table row: nominal Ts (s), OS (%), e_ss (%), peak |u| (V);
+        Monte-Carlo accurate fraction (%), median |e_ss| (%), fell fraction (%).
+
+        Parameters
+        ----------
+        name : str
+            The controller's name (first column, 26 characters).
+
+        Returns
+        -------
+        str
+        """
+        m = self.nominal
+        if self.fell_nominal:
+            nominal = f"{'fell off the beam':>30s}"
+        else:
+            nominal = (f"{m.settling_time_s:5.2f}s {m.overshoot_pct:6.1f}% "
+                       f"{100 * m.steady_state_error:+6.1f}% {m.peak_control_V:6.2f}V")
+        return (f"{name:26s} {nominal}   {100 * self.accurate_fraction:7.0f}% "
+                f"{100 * self.median_abs_error:7.1f}% {100 * self.fell_fraction:4.0f}%")
+
+
+def assess(K, Nbar=None, *, blocks=None, reference=0.05, x0=None, duration_s=5.0, rate_hz=100.0,
+           runs=40, spread=0.1, seed=0, tolerance=0.02, params=None, variant="published"):
+    """Run one controller on a loop: the nominal plant (:func:`bblab.simulate.simulate`) and
+    ``runs`` uncertain plants (:func:`bblab.batch.monte_carlo`).
+
+    Parameters
+    ----------
+    K : array_like, shape (4,), or bblab.design.StateFeedback
+        Gain (V/m, V s/m, V/rad, V s/rad).
+    Nbar : float, optional
+        Reference gain (V/m); default the StateFeedback's, else K[0]. Pass 0 with integral
+        action (``blocks.integral_gain``).
+    blocks : bblab.blocks.Blocks, optional
+        The loop's blocks (e.g. ``bblab.fit.FITTED.blocks()``).
+    reference : float
+        Reference position (m).
+    x0 : array_like, shape (4,), optional
+        Initial state (default at rest at the centre).
+    duration_s, rate_hz : float
+        Run length (s) and loop rate (Hz).
+    runs : int
+        Monte-Carlo runs, ≥ 1.
+    spread : float
+        Relative uniform spread of a, p and b.
+    seed : int
+        Seed of the parameter draw.
+    tolerance : float
+        Accuracy band for ``accurate_fraction`` (fraction of the step), > 0.
+    params, variant
+        The nominal plant.
+
+    Returns
+    -------
+    Assessment
+
+    Raises
+    ------
+    ValueError
+        Bad runs or tolerance (and whatever the simulator rejects).
+
+    Examples
+    --------
+    >>> a = assess([13.9274, 3.2497, 0.6386, -0.0069], runs=8, duration_s=3.0)
+    >>> a.accurate_fraction, a.fell_fraction, round(a.nominal.overshoot_pct, 1)
+    (1.0, 0.0, 3.4)
+    """
+    from .batch import monte_carlo
+    from .simulate import simulate
+
+    if not (isinstance(runs, (int, np.integer)) and runs >= 1):
+        raise ValueError(f"runs = {runs!r} is out of range; allowed: integer >= 1")
+    if not (np.isfinite(tolerance) and tolerance > 0):
+        raise ValueError(f"tolerance = {tolerance!r} is out of range; allowed: finite and > 0 (fraction)")
+    common = {"reference": reference, "x0": x0, "duration_s": duration_s, "rate_hz": rate_hz,
+              "blocks": blocks, "params": params, "variant": variant}
+    nominal = simulate(K, Nbar, seed=seed, **common)
+    b = monte_carlo(K, Nbar, n=int(runs), spread=spread, seed=seed, **common)
+    ok = ~b.fell
+    err = np.abs(b.metrics["steady_state_error"])
+    ts = b.metrics["settling_time_s"]
+    with np.errstate(invalid="ignore"):
+        accurate = ok & (err <= tolerance)
+    return Assessment(
+        nominal=nominal.metrics,
+        fell_nominal=bool(nominal.fell),
+        runs=int(runs),
+        fell_fraction=float(np.mean(b.fell)),
+        accurate_fraction=float(np.mean(accurate)),
+        median_abs_error=float(np.median(err[ok])) if ok.any() else float("nan"),
+        median_settling_s=float(np.median(ts[ok])) if ok.any() else float("nan"),
+        tolerance=float(tolerance),
+    )
 
 
 # --- the widget ------------------------------------------------------------------------------

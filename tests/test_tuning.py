@@ -177,3 +177,34 @@ def test_tuner_wires_sliders_to_the_pure_functions():
     assert "K = [" in g.children[0].children[1].value
     with pytest.raises(ValueError, match="mode"):
         tuning.tuner("knobs")
+
+
+def test_assess_matches_an_independent_sampled_step():
+    """Ideal 100 Hz loop: the nominal run equals python-control's ZOH closed loop."""
+    K = tuning.step_for_poles(6, 6).K
+    a = tuning.assess(K, runs=4, spread=0.0, duration_s=4.0)
+    plant = tuning._plant()
+    sysd = control.c2d(plant, 0.01, "zoh")
+    cl = control.ss(sysd.A - sysd.B @ K[None], sysd.B * K[0], sysd.C, 0, 0.01)
+    t = np.arange(401) * 0.01
+    y = 0.05 * np.asarray(control.step_response(cl, t).outputs).reshape(-1)
+    info = control.step_info(y, t)
+    assert a.nominal.overshoot_pct == pytest.approx(info["Overshoot"], abs=1e-6)
+    assert a.nominal.settling_time_s == pytest.approx(info["SettlingTime"], abs=1e-9)
+    assert a.accurate_fraction == 1.0 and a.fell_fraction == 0.0
+    assert a.median_abs_error < 1e-6
+    row = a.row("design")
+    assert row.startswith("design") and "100%" in row
+    assert len(row) == len(tuning.Assessment.HEADER)
+
+
+def test_assess_reports_a_fall():
+    K = tuning.step_for_poles(6, 6).K
+    a = tuning.assess(K, runs=3, rate_hz=10.0, duration_s=10.0)  # spectral radius 1.056
+    assert a.fell_nominal and a.fell_fraction > 0
+    assert "fell off the beam" in a.row("10 Hz")
+    assert len(a.row("10 Hz")) == len(tuning.Assessment.HEADER)
+    with pytest.raises(ValueError, match="runs"):
+        tuning.assess(K, runs=0)
+    with pytest.raises(ValueError, match="tolerance"):
+        tuning.assess(K, tolerance=0)
