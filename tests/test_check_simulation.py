@@ -12,7 +12,7 @@ import scipy.linalg
 from scipy.optimize import brentq
 
 from bblab import check
-from bblab.check import simulation, tuning
+from bblab.check import beyond, simulation, tuning
 
 A = np.array([[0, 1, 0, 0], [0, 0, 1.7748, 0], [0, 0, 0, 1], [0, 0, 0, -116.0436]])
 B = np.array([0, 0, 0, 3495.29])
@@ -106,3 +106,65 @@ def test_k_position_range(capsys):
     assert "lower gains still meet" in one_line(capsys)
     assert not tuning.k_position_range((1, 2, 3))
     assert "expected two numbers" in one_line(capsys)
+
+
+# --- notebook 09 ------------------------------------------------------------------------------
+
+
+DX = 1130 * 0.3048 * 1e-6 / 2  # PING: 1 µs of echo at 1130 ft/s, there and back (m)
+DTH = np.arcsin(5.0 / 255 / 2.0)  # one 8-bit count of a 5 V ADC at 2 V/g (rad)
+
+
+def test_quantization_variances(capsys):
+    assert DX == pytest.approx(1.722e-4, rel=1e-3)
+    assert beyond.quantization_variances([DX**2 / 12, DTH**2 / 12]).ok
+    assert one_line(capsys) == "✓ the quantization noise variances"
+    assert not beyond.quantization_variances([DX**2, DTH**2])
+    assert "12× too large" in one_line(capsys)
+    assert not beyond.quantization_variances([DX, DTH])
+    assert "not variances" in one_line(capsys)
+    assert not beyond.quantization_variances([DTH**2 / 12, DX**2 / 12])
+    assert "swapped" in one_line(capsys)
+    assert not beyond.quantization_variances(3.0)
+    assert "expected two numbers" in one_line(capsys)
+
+
+def _zoh(T):
+    M = np.zeros((5, 5))
+    M[:4, :4], M[:4, 4] = A * T, B * T
+    E = scipy.linalg.expm(M)
+    return E[:4, :4], E[:4, 4:]
+
+
+def test_current_estimator(capsys):
+    import control
+
+    Phi, _ = _zoh(0.01)
+    C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
+    z = np.exp(np.array([-40.0, -42, -44, -46]) * 0.01)
+    L = np.asarray(control.place(Phi.T, (C @ Phi).T, z)).T  # independent: dual of Φ − L C Φ
+    assert beyond.current_estimator(L).ok
+    assert one_line(capsys) == "✓ the current estimator's poles"
+    L_pred = np.asarray(control.place(Phi.T, C.T, z)).T
+    assert not beyond.current_estimator(L_pred)
+    assert "predictor" in one_line(capsys)
+    L_s = np.asarray(control.place(Phi.T, (C @ Phi).T, [0.5, 0.55, 0.6, 0.65])).T
+    assert not beyond.current_estimator(L_s)
+    assert "spectral radius 0.6500" in one_line(capsys)
+    assert not beyond.current_estimator(np.zeros(3))
+    assert "4 × 2" in one_line(capsys)
+
+
+def test_bryson_dlqr(capsys):
+    import control
+
+    Phi, Gam = _zoh(0.01)
+    Q = np.diag([1 / 0.005**2, 1 / 0.2**2, 1 / 0.2**2, 1 / 10.0**2])
+    K = np.asarray(control.dlqr(Phi, Gam, Q, [[1.0]])[0]).ravel()
+    assert beyond.bryson_dlqr(K).ok
+    assert one_line(capsys) == "✓ the discrete LQR gain"
+    Kc = np.asarray(control.lqr(A, B[:, None], Q, [[1.0]])[0]).ravel()
+    assert not beyond.bryson_dlqr(Kc)
+    assert "continuous-time" in one_line(capsys)
+    assert not beyond.bryson_dlqr(K * 1.1)
+    assert one_line(capsys).startswith("✗ the discrete LQR gain: K =")
