@@ -278,3 +278,43 @@ def test_bryson_and_lqr(capsys):
     capsys.readouterr()
     assert not design.lqr_gain(-np.asarray(K), xm, um).ok
     assert "sign" in line(capsys)
+
+
+# --- the report's figure numbers (data/figures/report_figures.json) ---------------------------------
+
+def test_report_figures_json_agrees_with_the_report_and_an_independent_computation():
+    import json
+
+    import control
+
+    path = Path(__file__).resolve().parent.parent / "data" / "figures" / "report_figures.json"
+    rf = json.loads(path.read_text(encoding="utf-8"))
+    assert rf["designs"]["1"]["K"] == K1 and rf["designs"]["2"]["K"] == K2
+    assert tuple(rf["designs"]["2"]["K"]) == design.K_REPORT[2]
+    f8 = rf["figures"]["8"]["published"]
+    assert (f8["settling_time_s"], f8["overshoot_pct"], f8["steady_state_error_pct"]) == (2.9, 40.0, -16.0)
+    # recompute Fig. 3/5/6 numbers on Eq. 7 (B typo fixed) with python-control directly
+    A = np.array([[0, 1, 0, 0], [0, 0, 1.7758, 0], [0, 0, 0, 1], [0, 0, 0, -116.0426]])
+    B = np.array([[0], [0], [0], [3495.3]])
+    C = np.array([[1.0, 0, 0, 0]])
+    t = np.linspace(0, 3, 30001)
+    for n, poles in (("1", [-5 + 5j, -5 - 5j, -20, -60]), ("2", [-6 + 6j, -6 - 6j, -20, -60])):
+        K = np.asarray(control.place(A, B, poles))
+        nbar = -1.0 / (C @ np.linalg.solve(A - B @ K, B))[0, 0]
+        cl = control.ss(A - B @ K, B * nbar, np.vstack([C, -K]), [[0], [nbar]])
+        r = control.step_response(cl, t)
+        x, u = 0.05 * r.outputs[0].reshape(-1), 0.05 * r.outputs[1].reshape(-1)
+        info = control.step_info(x, t)
+        peak_u = float(np.max(np.abs(u)))
+        if n == "1":
+            rep = rf["figures"]["3"]["reproduced"]
+            assert info["SettlingTime"] == pytest.approx(rep["settling_time_s"], abs=5e-3)
+            assert info["Overshoot"] == pytest.approx(rep["overshoot_pct"], abs=0.1)
+            assert 1 / K[0, 0] == pytest.approx(rep["dc_gain"], rel=1e-3)
+            assert peak_u == pytest.approx(rf["figures"]["6"]["reproduced"]["peak_voltage_V_design_1"], abs=0.01)
+        else:
+            rep = rf["figures"]["5"]["reproduced"]
+            assert info["SettlingTime"] == pytest.approx(rep["design_2_settling_time_s"], abs=5e-3)
+            assert info["Overshoot"] == pytest.approx(rep["design_2_overshoot_pct"], abs=0.1)
+            assert nbar == pytest.approx(rep["nbar_V_per_m"], rel=1e-4)
+            assert peak_u == pytest.approx(rf["figures"]["6"]["reproduced"]["peak_voltage_V_design_2"], abs=0.01)
