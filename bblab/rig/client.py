@@ -377,10 +377,15 @@ class Rig:
             raise ValueError(f"K has {len(K)} entries; allowed: 4 (x, x_dot, theta, theta_dot) — "
                              "the firmware runs u = Nbar r - K x only")
         Nbar = float(K[0] if Nbar is None else Nbar)
-        self.command(P.gains_line(K))
-        self.command(P.nbar_line(Nbar))
-        self.K = [P.parse_number(v) for v in P.gains_line(K).split()[1:]]
-        self.Nbar = P.parse_number(P.nbar_line(Nbar).split()[1])
+        k_line = P.gains_line(K)
+        tokens = k_line.split()[1:]
+        # Nbar = K[0] (the report's rule) stays exactly K[0] on the rig: same digits
+        same = abs(Nbar - K[0]) <= 1e-9 * abs(K[0])
+        n_line = f"NBAR {tokens[0]}" if same else P.nbar_line(Nbar)
+        self.command(k_line)
+        self.command(n_line)
+        self.K = [P.parse_number(v) for v in tokens]
+        self.Nbar = P.parse_number(n_line.split()[1])
 
     def set_reference(self, r):
         """Set the reference position r (m from the beam centre, \\|r\\| ≤ 0.5)."""

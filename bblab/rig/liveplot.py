@@ -9,6 +9,7 @@ test) it only keeps the figure up to date in memory (Agg), so it is always safe 
 
 from __future__ import annotations
 
+import io
 import time
 
 import numpy as np
@@ -79,17 +80,19 @@ class LivePlot:
         if display if display is not None else in_jupyter():
             self._show()
 
+    def _png(self):
+        # Render ourselves (Agg, via savefig) rather than rely on the inline backend's
+        # formatter, which a Figure made without pyplot may not have yet.
+        from IPython.display import Image
+
+        buf = io.BytesIO()
+        self.figure.savefig(buf, format="png", dpi=80)
+        return Image(data=buf.getvalue(), format="png")
+
     def _show(self):
         from IPython.display import display
 
-        self._ensure_png()
-        self._handle = display(self.figure, display_id=True)
-
-    @staticmethod
-    def _ensure_png():
-        # A Figure made without pyplot renders as PNG once the inline backend's formatter
-        # is registered, which importing pyplot does in a kernel.
-        import matplotlib.pyplot  # noqa: F401
+        self._handle = display(self._png(), display_id=True)
 
     def update(self, t, x, r, u, *, force=False):
         """Redraw with the data so far, unless the last redraw was under 1/max_hz ago.
@@ -112,7 +115,7 @@ class LivePlot:
             ax.autoscale_view(scalex=False)
         self.redraws += 1
         if self._handle is not None:
-            self._handle.update(self.figure)
+            self._handle.update(self._png())
         return True
 
     def close(self):

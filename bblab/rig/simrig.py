@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 import serial
 
+from .. import blocks as _blocks
 from .. import sensors as _sensors
 from .. import simulate as _simulate
 from . import protocol as P
@@ -136,7 +137,13 @@ class SimRig:
     faults : Faults or str, optional
     plant_options : dict, optional
         Keyword arguments of :class:`bblab.simulate.Plant` (``nonlinear``, ``friction``,
-        ``backlash``, ``load``, ``substep_s``).
+        ``backlash``, ``load``, ``substep_s``, ``centripetal``). The published variant
+        leaves the x·θ̇² term out unless asked (its θ is the motor-shaft angle, so the term
+        would be 187.68² too large; as :mod:`bblab.fit` does).
+    deadzone_V : float
+        Motor deadzone (V): the shaft does not turn below it (:func:`bblab.blocks.deadzone`).
+    supply_V : float
+        Motor supply (V): the motor sees ±duty/255 of it, the PWM the firmware drives.
     tilt, ping : bblab.sensors.TiltSensor, bblab.sensors.Ping, optional
         The sensors (default: the report's, 2.4 V level, PING 0.5 m from the centre).
 
@@ -151,7 +158,7 @@ class SimRig:
 
     def __init__(self, params=None, variant="published", *, x0=None, seed=0, noise_x_m=NOISE_X_M,
                  noise_theta_rad=NOISE_THETA_RAD, faults=None, plant_options=None, tilt=None,
-                 ping=None):
+                 ping=None, deadzone_V=0.0, supply_V=12.0):
         for name, v in (("noise_x_m", noise_x_m), ("noise_theta_rad", noise_theta_rad)):
             if not (v >= 0 and math.isfinite(v)):
                 raise ValueError(f"{name} = {v!r} is out of range; allowed: finite and >= 0")
@@ -160,6 +167,13 @@ class SimRig:
         self.noise_x_m, self.noise_theta_rad = float(noise_x_m), float(noise_theta_rad)
         self.x0 = np.zeros(4) if x0 is None else np.asarray(x0, dtype=float).reshape(4)
         self.plant_options = dict(plant_options or {})
+        if variant == "published":
+            self.plant_options.setdefault("centripetal", False)
+        if not (deadzone_V >= 0 and math.isfinite(deadzone_V)):
+            raise ValueError(f"deadzone_V = {deadzone_V!r} is out of range; allowed: finite and >= 0 (V)")
+        if not (supply_V > 0 and math.isfinite(supply_V)):
+            raise ValueError(f"supply_V = {supply_V!r} is out of range; allowed: finite and > 0 (V)")
+        self.deadzone_V, self.supply_V = float(deadzone_V), float(supply_V)
         self.params, self.variant = params, variant
         self.plant = _simulate.Plant(params, variant, **self.plant_options)
         self.tilt = tilt or _sensors.TiltSensor()
@@ -176,6 +190,7 @@ class SimRig:
         """The settings of this simulated rig as a JSON-ready dict."""
         return {"seed": self.seed, "variant": self.variant, "x0": self.x0.tolist(),
                 "noise_x_m": self.noise_x_m, "noise_theta_rad": self.noise_theta_rad,
+                "deadzone_V": self.deadzone_V, "supply_V": self.supply_V,
                 "faults": self.faults.to_dict(),
                 "plant_options": {k: str(v) for k, v in self.plant_options.items()},
                 "params": getattr(self.params, "name", self.params) or "published"}
@@ -270,7 +285,10 @@ class SimRig:
                     frame = bytes(b)
                 if frame is not None:
                     self._emit(frame)
-            u = out.u
+            # the motor sees the PWM: ±duty/255 of the supply, less its deadzone
+            u = (-1.0 if out.reverse else 1.0) * out.duty * self.supply_V / 255.0
+            if self.deadzone_V:
+                u = float(_blocks.deadzone(u, self.deadzone_V))
             if step_us is None:
                 step_us = min(P.PERIOD_US - 1, int((time.perf_counter() - t0) * 1e6))
             core.step_done(step_us)
