@@ -780,8 +780,10 @@ class Assessment:
         if self.fell_nominal:
             nominal = f"{'fell off the beam':>30s}"
         else:
+            ess = 100 * m.steady_state_error
+            ess = 0.0 if abs(ess) < 0.05 else ess  # no "-0.0"
             nominal = (f"{m.settling_time_s:5.2f}s {m.overshoot_pct:6.1f}% "
-                       f"{100 * m.steady_state_error:+6.1f}% {m.peak_control_V:6.2f}V")
+                       f"{ess:+6.1f}% {m.peak_control_V:6.2f}V")
         return (f"{name:26s} {nominal}   {100 * self.accurate_fraction:7.0f}% "
                 f"{100 * self.median_abs_error:7.1f}% {100 * self.fell_fraction:4.0f}%")
 
