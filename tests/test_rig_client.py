@@ -130,6 +130,19 @@ def test_disconnect_mid_experiment_is_clear_and_the_log_is_complete():
     assert json.loads(path.with_suffix(".json").read_text())["status"].startswith("error")
 
 
+def test_disconnect_over_socket_keeps_every_frame_received():
+    with (SimServer(SimRig(faults="disconnect=0.6"), speedup=10) as srv,
+          Rig.connect(srv.url) as rig):
+        rig.set_design(DESIGN)
+        rig.set_limits(angle_rad=1.5)
+        with pytest.raises(RigDisconnected, match="socket disconnected"):
+            rig.step_experiment(0.05, duration_s=3.0)
+        received, path = rig.frames, rig._log.path
+    back = load_log(path, phases=None)
+    assert 0 < received <= 61 and back.time.size == received
+    assert np.array_equal(back.measured["seq"], np.arange(received))
+
+
 def test_dropped_and_corrupt_frames_are_counted():
     with Rig.connect("sim", seed=11, faults="drop=0.05,corrupt=0.05") as rig:
         res = _step(rig, 2.0)
