@@ -748,6 +748,8 @@ class Assessment:
         Median settling time over the runs that stayed on the beam (s).
     tolerance : float
         The accuracy band (fraction of the step).
+    result : bblab.result.SimResult
+        The nominal run itself (for plotting).
     """
 
     nominal: StepMetrics
@@ -758,6 +760,7 @@ class Assessment:
     median_abs_error: float
     median_settling_s: float
     tolerance: float
+    result: object = field(default=None, repr=False, compare=False)
 
     #: Column titles matching :meth:`row`.
     HEADER = (f"{'controller':26s} {'Ts':>6s} {'OS':>7s} {'e_ss':>7s} {'|u|max':>7s}   "
@@ -859,6 +862,7 @@ def assess(K, Nbar=None, *, blocks=None, reference=0.05, x0=None, duration_s=5.0
         median_abs_error=float(np.median(err[ok])) if ok.any() else float("nan"),
         median_settling_s=float(np.median(ts[ok])) if ok.any() else float("nan"),
         tolerance=float(tolerance),
+        result=nominal,
     )
 
 

@@ -193,6 +193,7 @@ def test_assess_matches_an_independent_sampled_step():
     assert a.nominal.settling_time_s == pytest.approx(info["SettlingTime"], abs=1e-9)
     assert a.accurate_fraction == 1.0 and a.fell_fraction == 0.0
     assert a.median_abs_error < 1e-6
+    assert np.allclose(a.result.x, y, atol=1e-9)  # the nominal run is kept
     row = a.row("design")
     assert row.startswith("design") and "100%" in row
     assert len(row) == len(tuning.Assessment.HEADER)
