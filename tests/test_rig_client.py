@@ -36,9 +36,10 @@ def _no_env_port(monkeypatch, tmp_path):
     monkeypatch.setenv("BBLAB_LOG_DIR", str(tmp_path / "logs"))
 
 
-def _step(rig, duration_s=1.5, **kw):
+def _step(rig, duration_s=1.5, *, watchdog_ms=None, **kw):
     rig.set_design(DESIGN)
-    rig.set_limits(angle_rad=1.5)
+    # real-time links at 10x: a longer watchdog rides out a loaded CI machine's pauses
+    rig.set_limits(angle_rad=1.5, watchdog_ms=watchdog_ms)
     return rig.step_experiment(0.05, duration_s=duration_s, **kw)
 
 
@@ -70,7 +71,7 @@ def test_sim_over_socket_end_to_end():
     with SimServer(SimRig(seed=4), speedup=10) as srv:
         assert srv.url.startswith("socket://127.0.0.1:")
         with Rig.connect(srv.url) as rig:
-            res = _step(rig)
+            res = _step(rig, watchdog_ms=2000)
             assert rig.dropped == 0 and rig.corrupt == 0
         assert srv.connections == 1
     _check_step(res, 1.5)
@@ -83,7 +84,7 @@ def test_sim_over_pty_resets_on_each_open():
         assert srv.url.startswith("/dev/")
         for _ in range(2):
             with Rig.connect(srv.url) as rig:
-                _check_step(_step(rig, 1.0), 1.0)
+                _check_step(_step(rig, 1.0, watchdog_ms=2000), 1.0)
         assert srv.connections == 2
 
 
@@ -243,22 +244,18 @@ def test_input_errors_name_the_field():
 def test_keyboard_interrupt_stops_the_motor(monkeypatch):
     from bblab.rig import liveplot
 
-    calls = []
-
     def interrupt(self, *a, **k):
-        calls.append(1)
-        if len(calls) > 1:
-            raise KeyboardInterrupt
-        return True
+        raise KeyboardInterrupt       # Ctrl-C while the step runs (the plot runs on the main thread)
 
     monkeypatch.setattr(liveplot.LivePlot, "update", interrupt)
-    with Rig.connect("sim", lockstep=False, speedup=5) as rig:
+    with Rig.connect("sim") as rig:
         rig.set_design(DESIGN)
         rig.set_limits(angle_rad=1.5)
         with pytest.raises(KeyboardInterrupt):
-            rig.step_experiment(0.05, duration_s=5.0, live=True)
+            rig.step_experiment(0.05, duration_s=60.0, live=True)
         core = rig.sim.core
         assert not core.armed and core.s.mode == "IDLE"      # STOP went out at once
+        assert 0 < rig.frames < 6001                         # mid-run
         assert rig.version() == (1, "1.0.0")                 # and the link still works
 
 

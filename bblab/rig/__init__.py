@@ -7,6 +7,8 @@
 * :mod:`bblab.rig.simrig`: the firmware port against :class:`bblab.simulate.Plant`,
   served in-process, at ``socket://127.0.0.1:PORT`` or on a pty.
 * :mod:`bblab.rig.client`: :class:`Rig` (``Rig.connect(None | "sim" | port)``).
+* :mod:`bblab.rig.ports`, :mod:`bblab.rig.log`, :mod:`bblab.rig.liveplot`: finding the
+  port, the telemetry logs, the live plot.
 * :mod:`bblab.rig.diagnose`: :func:`diagnose_rig`.
 
 Submodules are imported lazily, so ``import bblab.rig.protocol`` stays light.
@@ -28,6 +30,9 @@ __all__ = [
     "diagnose",
     "diagnose_rig",
     "firmware",
+    "liveplot",
+    "log",
+    "ports",
     "protocol",
     "simrig",
 ]
@@ -41,6 +46,7 @@ def __getattr__(name):
         return getattr(importlib.import_module(".client", __name__), name)
     if name == "diagnose_rig":
         return importlib.import_module(".diagnose", __name__).diagnose_rig
-    if name in ("protocol", "firmware", "simrig", "client", "diagnose"):
+    if name in ("protocol", "firmware", "simrig", "client", "diagnose", "ports", "log",
+                "liveplot"):
         return importlib.import_module(f".{name}", __name__)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
