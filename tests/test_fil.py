@@ -320,3 +320,26 @@ def test_serve_prints_the_pty_and_stops(elf):
     msgs = []
     assert fil.serve(elf.parent / "missing.elf", print_fn=msgs.append) == 2
     assert "missing.elf" in msgs[0]
+
+
+def test_cli_rig_serve_firmware(elf):
+    """``bblab rig serve --firmware ELF`` prints the pty first; the client talks to the real sketch."""
+    import subprocess
+    import sys
+
+    serial = pytest.importorskip("serial")
+    proc = subprocess.Popen([sys.executable, "-m", "bblab", "rig", "serve", "--firmware", str(elf)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        port = proc.stdout.readline().strip()
+        assert port.startswith("/dev/"), port + proc.stderr.read()
+        with serial.Serial(port, P.BAUDRATE, timeout=2.0) as s:
+            assert s.readline() == b"READY proto=1 fw=1.0.0\n"
+            s.write(b"VER\n")
+            assert s.readline() == b"VER proto=1 fw=1.0.0\n"
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    r = subprocess.run([sys.executable, "-m", "bblab", "rig", "serve", "--firmware", str(elf),
+                        "--fault", "drop=0.1"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--fault" in r.stderr

@@ -2,7 +2,8 @@
 """``bblab rig``: list ports, serve the simulated rig, run a step, diagnose a rig.
 
 * ``bblab rig ports``: serial ports, the known rig USB ids marked ``*``.
-* ``bblab rig serve [--pty] [--speedup X] [--seed S] [--fault drop=P,corrupt=P,disconnect=T]``:
+* ``bblab rig serve [--pty] [--speedup X] [--seed S] [--fault drop=P,corrupt=P,disconnect=T]
+  [--firmware ELF]``:
   serve the simulated rig; prints the URL (or the pty path) to connect to, then serves
   until Ctrl-C.
 * ``bblab rig step [--port P] [--reference R] [--duration S] [--poles …|--gains …]``: a
@@ -43,6 +44,9 @@ def register(sub):
                         "disconnect after T board seconds")
     a.add_argument("--tcp-port", type=int, default=0, help="TCP port (default: any free one)")
     a.add_argument("--variant", choices=("published", "corrected"), default="published")
+    a.add_argument("--firmware", metavar="ELF", default=None,
+                   help="serve the REAL compiled sketch in simavr against the plant (firmware in the "
+                        "loop) on a pty, instead of the Python port; see firmware/fil/README.md")
     a.set_defaults(func=run_serve)
 
     a = rs.add_parser("step", help="run a closed-loop step and print its metrics")
@@ -90,6 +94,14 @@ def run_ports(args):
 
 
 def run_serve(args):
+    if args.firmware:
+        from ..rig import fil
+
+        if args.fault or args.tcp_port or args.variant != "published":
+            raise ValueError("--fault, --tcp-port and --variant apply to the simulated rig only, "
+                             "not with --firmware")
+        return fil.serve(args.firmware, seed=args.seed, speedup=args.speedup)
+
     from ..rig.simrig import Faults, SimRig, SimServer
 
     faults = Faults.parse(args.fault)
