@@ -334,9 +334,12 @@ def test_cli_rig_serve_firmware(elf):
         port = proc.stdout.readline().strip()
         assert port.startswith("/dev/"), port + proc.stderr.read()
         with serial.Serial(port, P.BAUDRATE, timeout=2.0) as s:
-            assert s.readline() == b"READY proto=1 fw=1.0.0\n"
+            # opening resets the board; pyserial may flush part of READY as it opens (the
+            # client rides this out the same way: it asks VER)
+            time.sleep(0.5)
             s.write(b"VER\n")
-            assert s.readline() == b"VER proto=1 fw=1.0.0\n"
+            lines = [s.readline() for _ in range(2)]
+            assert b"VER proto=1 fw=1.0.0\n" in lines, lines
     finally:
         proc.terminate()
         proc.wait(10)
