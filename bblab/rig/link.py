@@ -1,0 +1,51 @@
+# rig/link.py - protocol v1 link constants: versions, serial speed, loop period, line and frame sizes
+"""The numbers both ends of the rig link agree on (``firmware/PROTOCOL.md``, version 1).
+
+Versions, the serial speed, the control period and the sizes of host lines and
+telemetry frames, and the share of the link the telemetry takes at 100 Hz.
+
+Examples
+--------
+>>> from bblab.rig.link import BANDWIDTH_FRACTION, FRAME_LEN, RATE_HZ
+>>> FRAME_LEN, RATE_HZ, round(BANDWIDTH_FRACTION, 3)
+(54, 100, 0.469)
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "BANDWIDTH_FRACTION",
+    "BAUDRATE",
+    "BYTES_PER_S",
+    "FIRMWARE_VERSION",
+    "FRAME_LEN",
+    "MAX_LINE",
+    "PERIOD_S",
+    "PERIOD_US",
+    "PROTOCOL_VERSION",
+    "RATE_HZ",
+    "READY_TIMEOUT_S",
+]
+
+PROTOCOL_VERSION = 1
+"""Protocol version this module speaks."""
+FIRMWARE_VERSION = "1.0.0"
+"""Firmware version of the reference sketch (and of the firmware port)."""
+BAUDRATE = 115200
+"""Serial speed, 8N1 (baud)."""
+PERIOD_US = 10_000
+"""Control period (µs)."""
+PERIOD_S = PERIOD_US * 1e-6
+"""Control period T (s)."""
+RATE_HZ = 100
+"""Loop rate (Hz)."""
+MAX_LINE = 40
+"""Longest host → rig line, terminator excluded (characters)."""
+FRAME_LEN = 54
+"""Telemetry frame length including ``\\n`` (bytes)."""
+READY_TIMEOUT_S = 3.0
+"""How long the host waits for ``READY`` after opening the port (s)."""
+BYTES_PER_S = BAUDRATE / 10
+"""Link capacity at 8N1: 10 bits per byte (B/s)."""
+BANDWIDTH_FRACTION = FRAME_LEN * RATE_HZ / BYTES_PER_S
+"""Share of the link used by telemetry at 100 Hz (0.469)."""
