@@ -1,0 +1,230 @@
+# rig/fil_harness.py - firmware in the loop: the fil_harness process and its line protocol
+"""The ``fil_harness`` process: the compiled Uno sketch in simavr, one step at a time.
+
+The C harness ``firmware/fil/fil_harness.c`` runs the unmodified Uno binary in simavr and
+bridges its UART to a pty; :class:`Harness` starts it and speaks its line protocol
+(``firmware/fil/README.md``): set the sensor inputs and run n µs (:meth:`Harness.step`,
+answered by a :class:`HarnessStep`), write host bytes, query and zero the counters.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from .fil_build import _PIN_MACROS, build_harness
+
+__all__ = [
+    "STEP_US",
+    "Harness",
+    "HarnessError",
+    "HarnessStep",
+]
+
+STEP_US = 1000
+"""Lockstep step (µs): the plant and the AVR exchange inputs and outputs every 1 ms."""
+
+
+class HarnessError(RuntimeError):
+    """The harness process failed, refused a line, or stopped answering."""
+
+
+@dataclass(frozen=True)
+class HarnessStep:
+    """The harness's answer to one step.
+
+    Attributes
+    ----------
+    duty : int
+        Motor PWM duty (0 … 255).
+    reverse : bool
+        Direction pin (high: negative voltage).
+    cycle : int
+        AVR cycles since reset.
+    rx_bytes, tx_bytes : int
+        Bytes delivered to / sent by the AVR's UART so far.
+    triggers : int
+        PING trigger pulses so far.
+    tx : bytes
+        Bytes the AVR sent during this step (with ``tap``; else b"").
+
+    Examples
+    --------
+    >>> HarnessStep(32, False, 16000, 0, 23, 1).duty
+    32
+    """
+
+    duty: int
+    reverse: bool
+    cycle: int
+    rx_bytes: int
+    tx_bytes: int
+    triggers: int
+    tx: bytes = b""
+
+
+class Harness:
+    """The ``fil_harness`` process running one ``.elf``.
+
+    Parameters
+    ----------
+    elf : str or Path
+        The Uno firmware.
+    pins : dict, optional
+        Harness pin options (:func:`sketch_pins`); default the reference pinout.
+    pty : bool
+        Bridge the UART to a pty (:attr:`pty`); False: only :meth:`write` reaches it.
+    tap : bool
+        Return the bytes the AVR sends in :attr:`HarnessStep.tx`.
+    step_symbol : str, optional
+        Also time every call of this firmware function (``Q`` field ``step_*``).
+    timeout_s : float
+        Longest wait for an answer (s).
+
+    Raises
+    ------
+    FilUnavailable
+        The harness cannot be built.
+    HarnessError
+        It did not start (bad ``.elf``, bad pin).
+
+    Examples
+    --------
+    >>> with Harness("firmware/build/bblab_rig.elf", tap=True) as h:   # doctest: +SKIP
+    ...     r = h.step(2400.0, 2903, 1000)
+    ...     print(h.pty, r.duty)
+    /dev/pts/3 0
+    """
+
+    def __init__(self, elf, *, pins=None, pty=True, tap=False, step_symbol=None, timeout_s=10.0):
+        elf = Path(elf).expanduser()
+        if not elf.is_file():
+            raise FileNotFoundError(f"elf = {str(elf)!r} does not exist; build it with "
+                                    "bblab.rig.fil.build_firmware() or `make -C firmware`")
+        exe = build_harness()
+        cmd = [str(exe)]
+        for k, v in (pins or {}).items():
+            if k not in _PIN_MACROS:
+                raise ValueError(f"pins[{k!r}] is not a harness option; allowed: {sorted(_PIN_MACROS)}")
+            cmd += [f"--{k}", str(int(v))]
+        if not pty:
+            cmd.append("--no-pty")
+        if tap:
+            cmd.append("--tap")
+        if step_symbol:
+            cmd += ["--step-symbol", step_symbol]
+        cmd.append(str(elf))
+        self.timeout_s = float(timeout_s)
+        self.tap = bool(tap)
+        self._err = tempfile.TemporaryFile()  # noqa: SIM115 - closed in close()
+        self._buf = bytearray()
+        self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                      stderr=self._err, bufsize=0)
+        head = self._readline().split()
+        if len(head) < 2 or head[0] != "FIL":
+            raise HarnessError(f"the harness did not start: {' '.join(head)} {self.stderr()}")
+        info = dict(w.split("=", 1) for w in head[2:] if "=" in w)
+        self.freq_hz = int(info.get("freq", 16000000))
+        self.pty = None if info.get("pty", "-") == "-" else info["pty"]
+        self.cycle = 0
+
+    def stderr(self):
+        """What the harness and simavr printed on stderr so far (str)."""
+        self._err.seek(0)
+        return self._err.read().decode("utf-8", "replace").strip()
+
+    def _readline(self):
+        fd = self._proc.stdout.fileno()
+        deadline = time.monotonic() + self.timeout_s
+        while (i := self._buf.find(b"\n")) < 0:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([fd], [], [], left)[0]:
+                raise HarnessError(f"the harness gave no answer within {self.timeout_s} s")
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                raise HarnessError(f"the harness exited (code {self._proc.wait()}): {self.stderr()}")
+            self._buf += chunk
+        line = self._buf[:i].decode("ascii", "replace")
+        del self._buf[:i + 1]
+        if line.startswith("ERR"):
+            raise HarnessError(f"the harness refused a line: {line}")
+        return line
+
+    def _send(self, line):
+        try:
+            self._proc.stdin.write(line.encode("ascii") + b"\n")
+        except (BrokenPipeError, ValueError, OSError) as e:
+            raise HarnessError(f"the harness is gone: {self.stderr()}") from e
+
+    def step(self, tilt_mv, echo_us, n_us=STEP_US):
+        """Set the sensor inputs and run the AVR ``n_us`` µs.
+
+        Parameters
+        ----------
+        tilt_mv : float
+            Tilt-sensor output on the tilt ADC pin (mV, 0 … 5000).
+        echo_us : int
+            Width of the PING echo that answers the next trigger (µs; 0 = no echo).
+        n_us : int
+            Simulated time to run (µs, ≥ 1; keep ≤ 1000 for lockstep).
+
+        Returns
+        -------
+        HarnessStep
+        """
+        self._send(f"S {float(tilt_mv):.1f} {int(echo_us)} {int(n_us)}")
+        line = self._readline()
+        tx = b""
+        if line.startswith("X "):
+            tx = bytes.fromhex(line[2:])
+            line = self._readline()
+        w = line.split()
+        if w[0] != "P" or len(w) != 7:
+            raise HarnessError(f"unexpected harness answer {line!r}")
+        self.cycle = int(w[3])
+        return HarnessStep(int(w[1]), w[2] == "1", int(w[3]), int(w[4]), int(w[5]), int(w[6]), tx)
+
+    def write(self, data):
+        """Queue host bytes on the simulated serial wire (they arrive at 115200 baud)."""
+        data = data.encode("ascii") if isinstance(data, str) else bytes(data)
+        for i in range(0, len(data), 2048):
+            self._send("W " + data[i:i + 2048].hex().upper())
+            self._readline()
+
+    def query(self):
+        """The harness counters and timing measurements (``Q``) as a dict of ints."""
+        self._send("Q")
+        line = self._readline()
+        return {k: int(v) for k, v in (w.split("=", 1) for w in line.split()[1:])}
+
+    def zero(self):
+        """Restart the timing measurements (``Z``)."""
+        self._send("Z")
+        self._readline()
+
+    def close(self):
+        """Stop the harness (idempotent)."""
+        if self._proc.poll() is None:
+            try:
+                self._send("X")
+                self._proc.wait(timeout=5)
+            except (HarnessError, subprocess.TimeoutExpired):
+                self._proc.kill()
+                self._proc.wait()
+        for f in (self._proc.stdin, self._proc.stdout):
+            try:
+                f.close()
+            except OSError:
+                pass
+        self._err.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
