@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 
-from .design import _sorted, _sys, check_poles, discretize, observability
+from .placement import _sorted, _sys, check_poles, discretize, observability
 
 __all__ = ["MEASURED_OUTPUTS", "Observer", "discrete_observer", "kalman", "luenberger"]
 

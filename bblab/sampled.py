@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .design import _sys, discretize
+from .placement import _sys, discretize
 
 __all__ = ["SampledLoop", "sampled_loop"]
 
