@@ -1,4 +1,4 @@
-# rig/simrig.py - the simulated rig: the firmware port against the simulated plant, on a serial URL
+# rig/simrig.py - the simulated rig: the firmware port against the simulated plant and sensors
 """A simulated rig that speaks the real protocol bytes.
 
 :class:`SimRig` is the rig without any I/O: the firmware core port
@@ -7,47 +7,26 @@ sensors of :mod:`bblab.sensors` (SCA100T tilt sensor on a 10-bit ADC, PING echo 
 one period late as on the Uno), with seeded sensor noise and fault injection
 (:class:`Faults`). The firmware advances 10 ms per control period together with the plant.
 
-Three ways to talk to it:
-
-* :class:`SimSerial`: in-process, a pyserial-like object; ``Rig.connect("sim")`` uses it.
-  In **lockstep** mode (the default) board time advances only when the host reads and
-  telemetry is on, one period per read, so a seeded session is deterministic and runs as
-  fast as the host can read; otherwise it is paced in real time (``speedup``).
-* :class:`SimServer`: a TCP server thread at ``socket://127.0.0.1:PORT`` (every OS), or on
-  POSIX a pty (``os.openpty``), paced in real time × ``speedup``. Opening a connection
-  (or the pty) powers the rig on, as the Uno's DTR auto-reset does, so it prints ``READY``.
-* ``bblab rig serve`` runs a :class:`SimServer` from the command line.
-
-Lockstep needs to know when the host reads, which only the in-process transport can; over
-a socket or a pty the rig runs in (scaled) real time.
+Its transports live in :mod:`bblab.rig.simlink` and are re-exported here:
+:class:`SimSerial` (in-process, lockstep by default; ``Rig.connect("sim")`` uses it) and
+:class:`SimServer` (``socket://127.0.0.1:PORT`` or a pty, real time × ``speedup``), which
+``bblab rig serve`` runs.
 """
 
 from __future__ import annotations
 
-import errno
 import math
-import os
-import select
-import socket
-import struct
-import threading
 import time
 from dataclasses import dataclass
 
 import numpy as np
-import serial
 
 from .. import blocks as _blocks
 from .. import sensors as _sensors
 from .. import simulate as _simulate
-from . import protocol as P
 from .firmware import Core
-
-try:  # POSIX only: the pty server
-    import fcntl
-    import termios
-except ImportError:  # pragma: no cover - Windows
-    fcntl = termios = None
+from .link import PERIOD_S, PERIOD_US
+from .simlink import SimSerial, SimServer
 
 __all__ = ["NOISE_THETA_RAD", "NOISE_X_M", "Faults", "SimRig", "SimSerial", "SimServer"]
 
@@ -55,8 +34,6 @@ NOISE_X_M = 0.2e-3
 """Default PING position noise, standard deviation (m)."""
 NOISE_THETA_RAD = 0.5e-3
 """Default tilt-sensor angle noise, standard deviation (rad), before the ADC."""
-_REOPEN = object()          # a host (re)opened the pty
-_TIOCPKT_FLUSHREAD = 0x01
 _OUTBOX_CAP = 1 << 18      # bytes kept for a host that does not read (a UART would drop them)
 
 
@@ -235,7 +212,7 @@ class SimRig:
             return 0
         x = float(state[0]) + (self._noise.normal(0.0, self.noise_x_m) if self.noise_x_m else 0.0)
         echo = int(self.ping.echo_us(x))
-        return echo if echo < P.PERIOD_US else 0     # an echo longer than a period is missed
+        return echo if echo < PERIOD_US else 0     # an echo longer than a period is missed
 
     def _measure_adc(self, state):
         th = float(state[2]) + (self._noise.normal(0.0, self.noise_theta_rad)
@@ -290,358 +267,10 @@ class SimRig:
             if self.deadzone_V:
                 u = float(_blocks.deadzone(u, self.deadzone_V))
             if step_us is None:
-                step_us = min(P.PERIOD_US - 1, int((time.perf_counter() - t0) * 1e6))
+                step_us = min(PERIOD_US - 1, int((time.perf_counter() - t0) * 1e6))
             core.step_done(step_us)
         else:  # pragma: no cover - the sim calls exactly on schedule
             u = 0.0
-        self.plant.step(u, P.PERIOD_S)
-        self.now_us += P.PERIOD_US
+        self.plant.step(u, PERIOD_S)
+        self.now_us += PERIOD_US
         self.steps += 1
-
-
-class SimSerial:
-    """An in-process serial port to a :class:`SimRig` (the pyserial calls the client uses).
-
-    Parameters
-    ----------
-    rig : SimRig
-    lockstep : bool
-        True: board time advances one period per read while telemetry is on and nothing
-        is waiting to be read (deterministic, as fast as the host reads). False: real
-        time × ``speedup``.
-    speedup : float
-        Board seconds per wall second when not in lockstep.
-    timeout : float
-        Read timeout (s), as pyserial's.
-
-    Examples
-    --------
-    >>> port = SimSerial(SimRig(), timeout=0.01)
-    >>> port.readline()
-    b'READY proto=1 fw=1.0.0\\n'
-    >>> port.write(b"VER\\n"); port.readline()
-    4
-    b'VER proto=1 fw=1.0.0\\n'
-    """
-
-    def __init__(self, rig, *, lockstep=True, speedup=1.0, timeout=0.1):
-        if not (speedup > 0 and math.isfinite(speedup)):
-            raise ValueError(f"speedup = {speedup!r} is out of range; allowed: finite and > 0")
-        self.rig = rig
-        self.lockstep = bool(lockstep)
-        self.speedup = float(speedup)
-        self.timeout = timeout
-        self.port = "sim"
-        self.name = "sim"
-        self.returns_partial = True     # read(n) returns what is there, without waiting for n
-        self._cond = threading.Condition()
-        self.is_open = True
-        self._wall0 = time.perf_counter()
-        rig.power_on()
-
-    # -- time ------------------------------------------------------------------------------
-    def _catch_up(self):
-        if self.lockstep:
-            return
-        target_us = (time.perf_counter() - self._wall0) * self.speedup * 1e6
-        n = 0
-        while self.rig.now_us + P.PERIOD_US <= target_us and n < 1000 and not self.rig.disconnected:
-            self.rig.advance()
-            n += 1
-
-    def _check(self):
-        if not self.is_open:
-            raise serial.PortNotOpenError()
-        if self.rig.disconnected:
-            raise serial.SerialException("simulated rig disconnected (fault injection)")
-
-    # -- pyserial API ------------------------------------------------------------------------
-    @property
-    def in_waiting(self):
-        """Bytes ready to read."""
-        with self._cond:
-            self._check()
-            self._catch_up()
-            return len(self.rig.outbox)
-
-    def read(self, size=1):
-        """Up to ``size`` bytes: what is ready, else what one period brings (lockstep), else
-        wait up to ``timeout`` (s). May return fewer bytes than asked for."""
-        deadline = None if self.timeout is None else time.perf_counter() + self.timeout
-        with self._cond:
-            while True:
-                self._check()
-                self._catch_up()
-                if not self.rig.outbox and self.lockstep and self.rig.telemetry_on:
-                    for _ in range(max(1, self.rig.core.s.tel_n)):
-                        self.rig.advance()
-                        if self.rig.outbox or self.rig.disconnected:
-                            break
-                    self._check()
-                if self.rig.outbox:
-                    return self.rig.take(size)
-                wait = 0.05 if self.lockstep else P.PERIOD_S / self.speedup
-                if deadline is not None:
-                    left = deadline - time.perf_counter()
-                    if left <= 0:
-                        return b""
-                    wait = min(wait, left)
-                self._cond.wait(wait)
-
-    def readline(self):
-        """Read up to and including ``\\n`` (or until the timeout)."""
-        out = bytearray()
-        while not out.endswith(b"\n"):
-            b = self.read(1)
-            if not b:
-                break
-            out += b
-        return bytes(out)
-
-    def write(self, data):
-        """Send bytes to the rig (handled at once, at the current board time)."""
-        data = bytes(data)
-        with self._cond:
-            self._check()
-            self._catch_up()
-            self.rig.receive(data)
-            self._cond.notify_all()
-        return len(data)
-
-    def flush(self):
-        """Nothing to flush: writes are handled at once."""
-
-    def reset_input_buffer(self):
-        """Discard the rig's output not read yet."""
-        with self._cond:
-            self.rig.outbox.clear()
-
-    def close(self):
-        """Close the port (the simulated rig powers off)."""
-        with self._cond:
-            self.is_open = False
-            self.rig.powered = False
-            self._cond.notify_all()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-
-class SimServer:
-    """Serve a simulated rig on ``socket://127.0.0.1:PORT`` or a pty, in a thread.
-
-    Each connection (each opening of the pty) powers the rig on afresh, as an Uno's DTR
-    auto-reset does, so the host reads ``READY``. Board time runs at ``speedup`` × real
-    time; a fault ``disconnect=T`` closes the connection T board-seconds after power-on.
-
-    Parameters
-    ----------
-    rig : SimRig, optional
-        Default ``SimRig()``.
-    speedup : float
-        Board seconds per wall second.
-    pty : bool
-        Serve on a pseudo-terminal (POSIX) instead of TCP.
-    host : str
-        TCP address (default loopback only).
-    port : int
-        TCP port (0: any free port).
-    boot_s : float
-        Wall seconds between the host opening the port and ``READY`` (the Uno's bootloader
-        takes about a second; pyserial discards what arrives while it opens a port, so a
-        rig that answered at once would lose its ``READY``). Bytes sent meanwhile are lost,
-        as the bootloader loses them.
-
-    Examples
-    --------
-    >>> import serial
-    >>> with SimServer(speedup=10) as srv:
-    ...     port = serial.serial_for_url(srv.url, timeout=2)
-    ...     ready = port.readline()
-    ...     port.close()
-    >>> ready
-    b'READY proto=1 fw=1.0.0\\n'
-    """
-
-    def __init__(self, rig=None, *, speedup=1.0, pty=False, host="127.0.0.1", port=0, boot_s=0.2):
-        if not (speedup > 0 and math.isfinite(speedup)):
-            raise ValueError(f"speedup = {speedup!r} is out of range; allowed: finite and > 0")
-        self.rig = rig or SimRig()
-        self.speedup = float(speedup)
-        self.use_pty = bool(pty)
-        self.boot_s = float(boot_s)
-        self._stop = threading.Event()
-        self.connections = 0
-        if self.use_pty:
-            if os.name != "posix":
-                raise ValueError("pty = True is not available on this OS; use the socket:// URL")
-            self._master, slave = os.openpty()
-            self.pty_path = os.ttyname(slave)
-            os.close(slave)   # the master reads EIO while no one has the pty open
-            os.set_blocking(self._master, False)
-            self._packet = self._pty_packet_mode()
-            self.url = self.pty_path
-        else:
-            self._listener = socket.create_server((host, port))
-            self._listener.settimeout(0.1)
-            self.url = "socket://{}:{}".format(*self._listener.getsockname()[:2])
-        self._thread = threading.Thread(target=self._run, name="bblab-simrig", daemon=True)
-
-    def start(self):
-        """Start serving; returns self."""
-        self._thread.start()
-        return self
-
-    def stop(self):
-        """Stop serving and close the listening socket or the pty."""
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=5)
-        if self.use_pty:
-            os.close(self._master)
-        else:
-            self._listener.close()
-
-    def __enter__(self):
-        return self.start()
-
-    def __exit__(self, *exc):
-        self.stop()
-
-    def serve_forever(self):
-        """Serve in the calling thread until :meth:`stop` or KeyboardInterrupt."""
-        self._run()
-
-    # -- the loop ----------------------------------------------------------------------------
-    def _run(self):
-        reopened = False
-        while not self._stop.is_set():
-            if self.use_pty:
-                if reopened or self._pty_opened():
-                    reopened = self._session(self._pty_io()) == "reopen"
-            else:
-                try:
-                    conn, _ = self._listener.accept()
-                except TimeoutError:
-                    continue
-                except OSError:
-                    return
-                conn.setblocking(False)
-                # one small frame per period: Nagle would hold each back for the host's ACK
-                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                with conn:
-                    self._session(self._socket_io(conn))
-
-    # -- pty: a host opening the slave is seen as a flush (pyserial's open flushes the input
-    # queue, which packet mode reports to the master); a close as EIO on the master.
-    def _pty_packet_mode(self):
-        req = getattr(termios, "TIOCPKT", None) if termios is not None else None
-        if req is None:  # pragma: no cover - platforms without packet mode
-            return False
-        try:
-            fcntl.ioctl(self._master, req, struct.pack("i", 1))
-            return True
-        except OSError:  # pragma: no cover
-            return False
-
-    def _pty_read(self):
-        """One read of the master: bytes, b"" (closed), None (nothing), or _REOPEN."""
-        try:
-            data = os.read(self._master, 4096)
-        except BlockingIOError:
-            return None
-        except OSError as e:
-            if e.errno == errno.EIO:
-                return b""
-            raise
-        if not self._packet:
-            return data
-        if data[:1] == b"\x00":
-            return data[1:] or None
-        return _REOPEN if data[0] & _TIOCPKT_FLUSHREAD else None
-
-    def _pty_opened(self):
-        r, _, _ = select.select([self._master], [], [], 0.05)
-        if not r:
-            return not self._packet   # without packet mode: no EIO means someone opened it
-        got = self._pty_read()
-        if got == b"":
-            time.sleep(0.05)          # nobody has the pty open
-            return False
-        return got is not None
-
-    def _pty_io(self):
-        fd = self._master
-
-        def send(data):
-            try:
-                return os.write(fd, data)
-            except (BlockingIOError, InterruptedError):
-                return 0
-            except OSError as e:
-                if e.errno == errno.EIO:
-                    return -1
-                raise
-
-        return fd, self._pty_read, send
-
-    def _socket_io(self, conn):
-        def recv():
-            try:
-                return conn.recv(4096)
-            except (BlockingIOError, InterruptedError):
-                return None
-            except OSError:
-                return b""
-
-        def send(data):
-            try:
-                return conn.send(data)
-            except (BlockingIOError, InterruptedError):
-                return 0
-            except OSError:
-                return -1
-
-        return conn, recv, send
-
-    def _session(self, io):
-        fileno, recv, send = io
-        rig = self.rig
-        boot_end = time.perf_counter() + self.boot_s
-        while not self._stop.is_set() and (left := boot_end - time.perf_counter()) > 0:
-            r, _, _ = select.select([fileno], [], [], left)
-            if r and recv() == b"":       # the bootloader drops what arrives; a close ends it
-                return "closed"
-        rig.power_on()
-        self.connections += 1
-        wall0 = time.perf_counter()
-        while not self._stop.is_set():
-            board_us = (time.perf_counter() - wall0) * self.speedup * 1e6
-            n = 0
-            while rig.now_us + P.PERIOD_US <= board_us and n < 1000:
-                rig.advance()
-                n += 1
-            if rig.disconnected:
-                break
-            if rig.outbox:
-                sent = send(bytes(rig.outbox[:4096]))
-                if sent < 0:
-                    break
-                del rig.outbox[:sent]
-            next_wall = wall0 + (rig.now_us + P.PERIOD_US) / (self.speedup * 1e6)
-            wait = max(0.0, min(0.05, next_wall - time.perf_counter()))
-            r, _, _ = select.select([fileno], [], [], 0 if rig.outbox else wait)
-            if r:
-                data = recv()
-                if data is _REOPEN:
-                    rig.powered = False
-                    return "reopen"
-                if data == b"":
-                    break
-                if data:
-                    rig.receive(data)
-        rig.powered = False
-        return "closed"
