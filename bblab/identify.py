@@ -282,41 +282,11 @@ def plant_response(tau, gain, rolling_gain, voltage, period, x0=(0.0, 0.0, 0.0, 
     0.0886
     """
     x0 = [float(v) for v in x0]
-    th, om = motor_response(tau, gain, voltage, period, x0[2], x0[3])
-    u = np.asarray(voltage, dtype=float).reshape(-1)
-    n = u.size
-    h = period / substeps
-    # θ and θ̇ at every RK4 stage time (offsets 0, h/2, h within each substep), vectorised
-    offs = (np.arange(substeps)[:, None] * h + np.array([0.0, 0.5 * h, h])[None, :]).ravel()
-    e = np.exp(-offs / tau)
-    w = gain * u[:-1, None]
-    d = om[:-1, None] - w
-    th_s = th[:-1, None] + w * offs + d * tau * (1.0 - e)
-    om_s = w + d * e
+    th, om, sin_th, om2 = _stage_signals(tau, gain, voltage, period, x0[2], x0[3], substeps)
     a = float(rolling_gain)
-    forcing = (a * np.sin(th_s)).reshape(-1).tolist()
-    stiff = (a / gravity * om_s**2).reshape(-1).tolist()
-    xs = np.empty(n)
-    vs = np.empty(n)
-    x, v = x0[0], x0[1]
-    xs[0], vs[0] = x, v
-    i = 0
-    for k in range(n - 1):
-        for _ in range(substeps):
-            f0, f1, f2 = forcing[i], forcing[i + 1], forcing[i + 2]
-            s0, s1, s2 = stiff[i], stiff[i + 1], stiff[i + 2]
-            k1x, k1v = v, f0 + s0 * x
-            xm, vm = x + 0.5 * h * k1x, v + 0.5 * h * k1v
-            k2x, k2v = vm, f1 + s1 * xm
-            xm, vm = x + 0.5 * h * k2x, v + 0.5 * h * k2v
-            k3x, k3v = vm, f1 + s1 * xm
-            xe, ve = x + h * k3x, v + h * k3v
-            k4x, k4v = ve, f2 + s2 * xe
-            x += h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
-            v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-            i += 3
-        xs[k + 1], vs[k + 1] = x, v
-    return np.vstack([xs, vs, th, om])
+    xv = _spool_rk4(a * sin_th, a / gravity * om2, th.size, substeps, period / substeps,
+                    [(x0[0], x0[1], 1.0)], {0})
+    return np.vstack([xv, th, om])
 
 
 @dataclass(frozen=True)
@@ -513,7 +483,8 @@ def fit_motor(log, tau0=0.01, gain0=30.0, *, level=0.95):
 
 
 def _stage_signals(tau, gain, voltage, period, theta0, omega0, substeps):
-    """sin θ and θ̇² at every RK4 stage time (offsets 0, h/2, h of each substep)."""
+    """θ, θ̇ at the samples, and sin θ, θ̇² at every RK4 stage time (offsets 0, h/2, h of
+    each substep), all along the exact motor trajectory."""
     th, om = motor_response(tau, gain, voltage, period, theta0, omega0)
     u = np.asarray(voltage, dtype=float).reshape(-1)
     h = period / substeps
@@ -523,7 +494,49 @@ def _stage_signals(tau, gain, voltage, period, theta0, omega0, substeps):
     d = om[:-1, None] - w
     th_s = th[:-1, None] + w * offs + d * tau * (1.0 - e)
     om_s = w + d * e
-    return np.sin(th_s).reshape(-1), (om_s**2).reshape(-1)
+    return th, om, np.sin(th_s).reshape(-1), (om_s**2).reshape(-1)
+
+
+def _spool_rk4(forcing, stiffness, n, substeps, h, initial, restarts):
+    """RK4 of ẍ = f·F(t) + S(t)·x for several initial states at once, restarted at samples.
+
+    ``forcing`` F and ``stiffness`` S are given at every stage time (3 per substep, as
+    :func:`_stage_signals` lays them out); ``initial`` is a list of (x₀, ẋ₀, f), f = 1 for
+    the forced equation and 0 for a free one; at every sample index in ``restarts`` the
+    states start again from ``initial``. Returns x and ẋ of each state at the n samples,
+    shape (2·len(initial), n), rows x, ẋ of the first state, then of the second, ...
+    """
+    F = np.asarray(forcing, dtype=float).tolist()  # Python floats: fast scalar arithmetic
+    S = np.asarray(stiffness, dtype=float).tolist()
+    init = [float(c) for x, v, _ in initial for c in (x, v)]
+    pairs = [(2 * j, float(f)) for j, (_, _, f) in enumerate(initial)]
+    rows = []
+    st = init
+    i = 0
+    for k in range(n):
+        if k in restarts:
+            st = init
+        rows.append(st)
+        if k == n - 1:
+            break
+        for _ in range(substeps):
+            f0, f1, f2 = F[i], F[i + 1], F[i + 2]
+            s0, s1, s2 = S[i], S[i + 1], S[i + 2]
+            new = []
+            for j, fj in pairs:
+                x, v = st[j], st[j + 1]
+                k1x, k1v = v, fj * f0 + s0 * x
+                xm, vm = x + 0.5 * h * k1x, v + 0.5 * h * k1v
+                k2x, k2v = vm, fj * f1 + s1 * xm
+                xm, vm = x + 0.5 * h * k2x, v + 0.5 * h * k2v
+                k3x, k3v = vm, fj * f1 + s1 * xm
+                xe, ve = x + h * k3x, v + h * k3v
+                k4x, k4v = ve, fj * f2 + s2 * xe
+                new.append(x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x))
+                new.append(v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
+            st = new
+            i += 3
+    return np.array(rows).T
 
 
 def _segments(n, seg):
@@ -540,37 +553,9 @@ def _spool_basis(a, sin_th, om2, n, starts, substeps, period, gravity):
     ψ is the forced response from rest, φ₁ and φ₂ the free responses to x = 1 and ẋ = 1,
     so on each segment x = ψ + x₀ φ₁ + v₀ φ₂ (the equation is linear in x).
     """
-    F = (a * sin_th).tolist()
-    S = (a / gravity * om2).tolist()
-    h = period / substeps
-    out = np.empty((3, n))
-    st = [0.0, 0.0, 1.0, 0.0, 0.0, 1.0]
-    i = 0
-    restart = set(starts)
-    for k in range(n):
-        if k in restart:
-            st = [0.0, 0.0, 1.0, 0.0, 0.0, 1.0]
-        out[0, k], out[1, k], out[2, k] = st[0], st[2], st[4]
-        if k == n - 1:
-            break
-        for _ in range(substeps):
-            f0, f1, f2 = F[i], F[i + 1], F[i + 2]
-            s0, s1, s2 = S[i], S[i + 1], S[i + 2]
-            new = []
-            for j, forced in ((0, 1.0), (2, 0.0), (4, 0.0)):
-                x, v = st[j], st[j + 1]
-                k1x, k1v = v, forced * f0 + s0 * x
-                xm, vm = x + 0.5 * h * k1x, v + 0.5 * h * k1v
-                k2x, k2v = vm, forced * f1 + s1 * xm
-                xm, vm = x + 0.5 * h * k2x, v + 0.5 * h * k2v
-                k3x, k3v = vm, forced * f1 + s1 * xm
-                xe, ve = x + h * k3x, v + h * k3v
-                k4x, k4v = ve, forced * f2 + s2 * xe
-                new.append(x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x))
-                new.append(v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
-            st = new
-            i += 3
-    return out
+    xv = _spool_rk4(a * sin_th, a / gravity * om2, n, substeps, period / substeps,
+                    [(0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)], set(starts))
+    return xv[0::2]
 
 
 def _projected(a, signals, x_meas, starts, substeps, period, gravity):
@@ -675,7 +660,7 @@ def fit_rolling_gain(log, motor=None, rolling_gain0=1.8, *, segment_s=2.0, level
                          f"bounds {bounds!r} (m/s^2 per rad)")
 
     def solve(p, a0):
-        sig = _stage_signals(p[0], p[1], log.voltage, T, p[2], p[3], substeps)
+        sig = _stage_signals(p[0], p[1], log.voltage, T, p[2], p[3], substeps)[2:]
         return _solve_rolling_gain(sig, x_meas, starts, substeps, T, g, a0, bounds), sig
 
     (a, ok, jac), sig = solve(mp, rolling_gain0)
