@@ -447,18 +447,15 @@ def fit_plot(log, motor_fit, rolling_fit=None, axes=None, *, window=None):
         axes = list(axes[:, 0])
     t = log.time
     sel = slice(None) if window is None else (t >= window[0]) & (t <= window[1])
-    ax = axes[0]
-    ax.plot(t[sel], log.angle[sel], ".", ms=2, color="0.5", label="measured (log)")
-    ax.plot(t[sel], motor_fit.predicted["angle"][sel], lw=1.2, color="C0", label="fitted model")
-    ax.set_ylabel("beam angle θ (rad)")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.grid(True, alpha=0.3)
+    panels = [(log.angle, motor_fit.predicted["angle"], "C0", "beam angle θ (rad)")]
     if rolling_fit is not None:
-        ax = axes[1]
-        ax.plot(t[sel], log.position[sel], ".", ms=2, color="0.5", label="measured (log)")
-        ax.plot(t[sel], rolling_fit.predicted["position"][sel], lw=1.2, color="C1",
-                label="fitted model")
-        ax.set_ylabel("spool position x (m)")
+        panels.append((log.position, rolling_fit.predicted["position"], "C1",
+                       "spool position x (m)"))
+    for i, (measured, fitted, color, ylabel) in enumerate(panels):
+        ax = axes[i]
+        ax.plot(t[sel], measured[sel], ".", ms=2, color="0.5", label="measured (log)")
+        ax.plot(t[sel], fitted[sel], lw=1.2, color=color, label="fitted model")
+        ax.set_ylabel(ylabel)
         ax.legend(loc="upper right", fontsize=8)
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time t (s)")
