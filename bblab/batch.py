@@ -3,7 +3,7 @@
 
 :func:`monte_carlo` draws n plants whose coefficients (rolling gain a, motor pole p, input
 gain b) are each scaled by an independent factor uniform in [1 − spread, 1 + spread],
-runs them all through :func:`bblab.simulate.run_loop` as one numpy batch (one Python
+runs them all through :func:`bblab.engine.run_loop` as one numpy batch (one Python
 loop over samples, arrays over scenarios), and measures each step with
 :func:`bblab.metrics.batch_step_metrics`. ``BatchResult.summary()`` is the JSON summary
 ``bblab simulate --batch`` prints: the settled fraction and percentiles of overshoot,
@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .blocks import Blocks
+from .engine import _blocks, _gains, _observer, _samples, run_loop
 from .metrics import batch_step_metrics
-from .simulate import _default_observer, _reference_array, plant_coefficients, run_loop
+from .plant import plant_coefficients
 
 __all__ = ["BatchResult", "monte_carlo", "sample_coefficients"]
 
@@ -40,7 +40,7 @@ def sample_coefficients(
     seed : int
         RNG seed.
     params, variant, load, centripetal
-        The nominal plant (:func:`bblab.simulate.plant_coefficients`).
+        The nominal plant (:func:`bblab.plant.plant_coefficients`).
 
     Returns
     -------
@@ -181,7 +181,7 @@ def monte_carlo(
         Use these coefficient arrays instead of sampling them.
     overrides : dict, optional
         Per-scenario block values (``deadzone_V``, ``coulomb_m_s2``, ``static_m_s2``,
-        ``backlash_rad``), see :func:`bblab.simulate.run_loop`.
+        ``backlash_rad``), see :func:`bblab.engine.run_loop`.
     record : bool
         Keep every measured signal (memory: n × N per signal).
 
@@ -202,42 +202,26 @@ def monte_carlo(
     >>> b.summary()["settled_fraction"]
     1.0
     """
-    if hasattr(K, "K") and hasattr(K, "Nbar"):
-        Nbar = K.Nbar if Nbar is None else Nbar
-        K = K.K
+    K, Nbar = _gains(K, Nbar)
     K = np.asarray(K, dtype=float)
     if K.shape[-1] != 4 or not np.isfinite(K).all():
         raise ValueError(f"K has shape {K.shape}; allowed: (4,) or (n, 4) finite gains")
     Nbar = K.reshape(-1, 4)[:, 0] if Nbar is None else np.asarray(Nbar, dtype=float)
-    if not (rate_hz > 0 and np.isfinite(rate_hz)):
-        raise ValueError(f"rate_hz = {rate_hz!r} is out of range; allowed: finite and > 0 (Hz)")
-    if not (duration_s > 0 and np.isfinite(duration_s)):
-        raise ValueError(
-            f"duration_s = {duration_s!r} is out of range; allowed: finite and > 0 (s)"
-        )
-    blocks = Blocks() if blocks is None else blocks
-    try:
-        blocks = blocks.replace(**block_options) if block_options else blocks
-    except TypeError as e:
-        raise ValueError(f"unknown block option: {e}") from None
+    blocks = _blocks(rate_hz, duration_s, blocks, block_options)
     if coefficients is None:
         coefficients = sample_coefficients(
             n, spread, seed, params, variant, load=blocks.load, centripetal=blocks.centripetal
         )
-    N = round(duration_s * rate_hz) + 1
-    t = np.arange(N) / rate_hz
-    r = _reference_array(reference, t)
+    t, r = _samples(reference, duration_s, rate_hz)
     x0 = np.zeros(4) if x0 is None else np.asarray(x0, dtype=float)
-    observer = blocks.observer
-    if blocks.velocity == "observer" and observer is None:
-        observer = _default_observer(params, variant, rate_hz)
+    observer = _observer(blocks, params, variant, rate_hz)
     out = run_loop(
         K,
         Nbar,
         coeffs=coefficients,
         blocks=blocks,
         rate_hz=rate_hz,
-        n_samples=N,
+        n_samples=t.size,
         reference=r,
         x0=x0,
         rng=np.random.default_rng(seed),

@@ -9,7 +9,7 @@ Actuator chain (applied in this order, each off unless asked for)
 Mechanics
     :class:`Friction` (Coulomb and stiction on the spool, as an acceleration) and
     :class:`Backlash` (gear play between motor shaft and beam); the plant in
-    :mod:`bblab.simulate` integrates them.
+    :mod:`bblab.plant` integrates them.
 Controller
     :class:`FilteredDifference` (the firmware's velocity estimate,
     v[k] = α·v[k−1] + (1−α)·(p[k] − p[k−1])/T) and :class:`DiscreteController`, a Python
