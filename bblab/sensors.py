@@ -43,6 +43,10 @@ def _int_out(a):
     return int(a) if a.ndim == 0 else a.astype(np.int64)
 
 
+def _float_out(a):
+    return float(a) if a.ndim == 0 else a
+
+
 @dataclass(frozen=True)
 class TiltSensor:
     """SCA100T-D02 inclinometer read through an ADC.
@@ -140,8 +144,9 @@ class TiltSensor:
             Angle (rad), the asin argument clipped to [−1, 1].
         """
         v = np.asarray(counts, dtype=float) / self.full_scale * self.vref_V
-        a = np.arcsin(np.clip((v - self.offset_V) / self.sensitivity_V_per_g, -1.0, 1.0))
-        return float(a) if a.ndim == 0 else a
+        return _float_out(
+            np.arcsin(np.clip((v - self.offset_V) / self.sensitivity_V_per_g, -1.0, 1.0))
+        )
 
     def measure(self, theta_rad):
         """What the firmware gets for a true angle: ``angle(counts(theta_rad))`` (rad)."""
@@ -232,11 +237,10 @@ class Ping:
         -------
         float or numpy.ndarray
         """
-        x = (
+        return _float_out(
             self.speed_of_sound_m_s * np.asarray(echo_us, dtype=float) * 1e-6 / 2
             - self.ping_to_center_m
         )
-        return float(x) if x.ndim == 0 else x
 
     def valid(self, echo_us):
         """Whether an echo time is inside the datasheet's 115 µs … 18.5 ms.

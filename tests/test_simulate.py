@@ -371,8 +371,7 @@ def test_cli_simulate_single_run(capsys, tmp_path):
 
 
 def test_cli_simulate_batch(capsys):
-    s = _cli_json(
-        capsys,
+    argv = (
         "simulate",
         "--nonlinear",
         "--saturation",
@@ -388,27 +387,12 @@ def test_cli_simulate_batch(capsys):
         "--duration",
         "3",
     )
+    s = _cli_json(capsys, *argv)
     assert s["n"] == 20 and s["seed"] == 3 and s["spread"] == 0.1
     assert 0.0 <= s["settled_fraction"] <= 1.0
     for key in ("overshoot_pct", "settling_time_s", "peak_control_V"):
         assert set(s[key]) == {"p5", "p50", "p95"}
-    again = _cli_json(
-        capsys,
-        "simulate",
-        "--nonlinear",
-        "--saturation",
-        "--pwm",
-        "--coulomb",
-        "0.01",
-        "--batch",
-        "20",
-        "--spread",
-        "0.1",
-        "--seed",
-        "3",
-        "--duration",
-        "3",
-    )
+    again = _cli_json(capsys, *argv)
     assert again == s
 
 

@@ -209,37 +209,22 @@ def run(args):
             [EXPERIMENT["x0_m"], 0, 0, 0],
             EXPERIMENT["duration_s"],
         )
+    run_options = {
+        "seed": args.seed,
+        "reference": reference,
+        "duration_s": duration,
+        "rate_hz": args.rate,
+        "x0": x0,
+        "params": p,
+        "variant": args.variant,
+        "blocks": blocks,
+        "substep_s": args.substep,
+    }
     if args.batch is not None:
-        b = monte_carlo(
-            K,
-            nbar,
-            n=args.batch,
-            spread=args.spread,
-            seed=args.seed,
-            reference=reference,
-            duration_s=duration,
-            rate_hz=args.rate,
-            x0=x0,
-            params=p,
-            variant=args.variant,
-            blocks=blocks,
-            substep_s=args.substep,
-        )
+        b = monte_carlo(K, nbar, n=args.batch, spread=args.spread, **run_options)
         print(json.dumps(_clean(b.summary()), indent=2))
         return 0
-    res = simulate(
-        K,
-        nbar,
-        reference=reference,
-        duration_s=duration,
-        rate_hz=args.rate,
-        x0=x0,
-        params=p,
-        variant=args.variant,
-        blocks=blocks,
-        seed=args.seed,
-        substep_s=args.substep,
-    )
+    res = simulate(K, nbar, **run_options)
     if args.csv:
         res.to_csv(args.csv)
     m = res.metrics
