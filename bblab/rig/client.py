@@ -141,7 +141,7 @@ class Rig:
     """
 
     def __init__(self, ser, port, *, ready_timeout=P.READY_TIMEOUT_S, log_dir=None,
-                 reply_timeout=1.0):
+                 reply_timeout=2.0):  # a rig answers in ~1 ms; 2 s rides out a loaded host
         self._ser = ser
         self.port = port
         self.sim = getattr(ser, "rig", None)
