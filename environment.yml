@@ -23,5 +23,6 @@ dependencies:
   - ipykernel>=6.25
   - nbclient>=0.8
   - nbformat>=5.9
+  - ruff>=0.5
   - pip:
       - -e .

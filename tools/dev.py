@@ -52,7 +52,8 @@ def lab():
 
 def test():
     py = setup("test")
-    rc = run(py, "-m", "pytest", "tests", "bblab", "--doctest-modules")
+    rc = run(py, "-m", "ruff", "check", ".")          # lint, notebooks included (STYLE.md)
+    rc = run(py, "-m", "pytest", "tests", "bblab", "--doctest-modules") or rc
     nbs = sorted((ROOT / "notebooks").glob("[0-9][0-9]-*.ipynb"))
     if nbs:
         # twice in a row: stored outputs must not drift between runs

@@ -178,23 +178,20 @@ def _has_ids(cells):
 
 def _locate(sub, exercises, ref_has_ids):
     """Submission cell index of each exercise's graded and solution cells (None = absent)."""
-    by_id = ref_has_ids and _has_ids(sub.cells)
-    if by_id:
+    if ref_has_ids and _has_ids(sub.cells):
         index = {}
         for i, cell in enumerate(sub.cells):
             index.setdefault(cell.get("id"), i)  # first occurrence of a duplicated id
-        find_graded = lambda ex: index.get(ex.cell_id)
-        find_solutions = lambda ex: [index.get(s) for s in ex.solution_ids]
-    else:
-        graded = [i for i, c in enumerate(sub.cells) if has_tag(c, GRADED_TAG)]
-        solutions = [i for i, c in enumerate(sub.cells) if has_tag(c, SOLUTION_TAG)]
+        return {ex.id: (index.get(ex.cell_id), [index.get(s) for s in ex.solution_ids])
+                for ex in exercises}
+    graded = [i for i, c in enumerate(sub.cells) if has_tag(c, GRADED_TAG)]
+    solutions = [i for i, c in enumerate(sub.cells) if has_tag(c, SOLUTION_TAG)]
 
-        def nth(seq, n):
-            return seq[n - 1] if n <= len(seq) else None
+    def nth(seq, n):
+        return seq[n - 1] if n <= len(seq) else None
 
-        find_graded = lambda ex: nth(graded, ex.ordinal)
-        find_solutions = lambda ex: [nth(solutions, n) for n in ex.solution_ordinals]
-    return {ex.id: (find_graded(ex), find_solutions(ex)) for ex in exercises}
+    return {ex.id: (nth(graded, ex.ordinal), [nth(solutions, n) for n in ex.solution_ordinals])
+            for ex in exercises}
 
 
 def _structure(exercises, located):
