@@ -102,7 +102,7 @@ def test_log_on_disk_matches_the_result(tmp_path):
     with Rig.connect("sim", seed=3) as rig:
         res = _step(rig, 1.0)
         path = rig.last_log.path
-    assert path.parent == tmp_path / "logs" and path.name.startswith("session-")
+    assert path.parent == tmp_path / "logs" and path.name.startswith("simulated-session-")
     meta = json.loads(path.with_suffix(".json").read_text())
     assert meta["firmware"] == "1.0.0" and meta["seed"] == 3
     assert meta["K"] == pytest.approx(DESIGN.K, rel=1e-5) and meta["Nbar"] == pytest.approx(
@@ -276,3 +276,19 @@ def test_record_idle_telemetry_runs_at_100_hz():
     assert len(frames) == 51 and np.all(np.diff(t) == P.PERIOD_US)
     assert all(not f.flags & P.Flag.ARMED for f in frames)
     assert all(P.echo_valid(f.echo_us) for f in frames)
+
+
+def test_simulated_logs_are_labelled_simulated(tmp_path):
+    """data/ holds only honestly labelled logs: a sim-rig run says so in its name and metadata."""
+    import json
+
+    from bblab.rig.log import RunLog
+
+    sim = RunLog(tmp_path, meta={"source": "sim rig"})
+    real = RunLog(tmp_path, meta={"source": "rig"})
+    sim.close(status="ok")
+    real.close(status="ok")
+    assert sim.path.name.startswith("simulated-session-")
+    assert json.loads(sim.meta_path.read_text())["simulated"] is True
+    assert real.path.name.startswith("session-")
+    assert json.loads(real.meta_path.read_text())["simulated"] is False

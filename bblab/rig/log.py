@@ -7,6 +7,10 @@ checkout, or ``$BBLAB_LOG_DIR``)::
     session-YYYYmmdd-HHMMSS-<6 hex>.csv    one row per frame received, flushed per row
     session-YYYYmmdd-HHMMSS-<6 hex>.json   metadata: gains, firmware, params, seed, times
 
+A run on the simulated rig (metadata ``source`` starting with ``"sim"``) is named
+``simulated-session-…`` and its metadata says ``"simulated": true``, so a simulated log can
+never pass for a measured one.
+
 The CSV starts with the columns of :data:`bblab.result.CSV_COLUMNS` (``time_s`` … ``r_m``,
 the firmware's estimates as the states), so :meth:`bblab.result.SimResult.from_csv`
 reads it; the raw wire fields and the run phase follow. :func:`load_log` reads a log
@@ -99,8 +103,11 @@ class RunLog:
         folder = Path(folder) if folder is not None else default_log_dir()
         folder.mkdir(parents=True, exist_ok=True)
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        meta = dict(meta or {})
+        meta["simulated"] = bool(meta.get("simulated")) or str(meta.get("source", "")).startswith("sim")
+        prefix = "simulated-session" if meta["simulated"] else "session"
         while True:
-            stem = f"session-{stamp}-{secrets.token_hex(3)}"
+            stem = f"{prefix}-{stamp}-{secrets.token_hex(3)}"
             path = folder / f"{stem}.csv"
             try:
                 self._file = path.open("x", newline="", encoding="utf-8")
@@ -109,7 +116,7 @@ class RunLog:
                 continue
         self.path = path
         self.meta_path = folder / f"{stem}.json"
-        self.meta = dict(meta or {})
+        self.meta = meta
         self.meta.setdefault("start_time", _now())
         self.meta["log_columns"] = list(LOG_COLUMNS)
         self.rows = 0
