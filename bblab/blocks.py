@@ -275,8 +275,10 @@ class DiscreteController:
 
     Velocities come from :class:`FilteredDifference`; the voltage is clipped to
     ±``v_limit`` and, with ``pwm=True``, quantized to 255/12 counts per volt, as the
-    Arduino sketch does before ``analogWrite``. The simulated rig calls :meth:`step` once
-    per period.
+    Arduino sketch does before ``analogWrite``. Call :meth:`step` once per period, e.g. to
+    drive a :class:`bblab.plant.Plant` by hand. (The simulated rig runs the float32,
+    byte-exact port :mod:`bblab.rig.firmware` instead; this one is float64 and agrees with
+    :func:`bblab.simulate.simulate`'s loop to 1e-12 V.)
 
     Parameters
     ----------

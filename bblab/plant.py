@@ -2,8 +2,10 @@
 """The continuous plant between two samples of the loop.
 
 * :func:`plant_coefficients`: a, c, p, b and λ of :mod:`bblab.model` as plain floats.
-* :class:`Plant`: one plant, advanced one held input at a time; the simulated rig drives it
-  from the firmware port :class:`bblab.blocks.DiscreteController`.
+* :class:`Plant`: one plant, advanced one held input at a time; the simulated rig
+  (:mod:`bblab.rig.simrig`) drives it from the firmware port :mod:`bblab.rig.firmware`
+  (float32, byte-identical with the C++ core), and :class:`bblab.blocks.DiscreteController`
+  (the same control law in float64) drives it in the tests against the engine.
 * ``_Dynamics`` (private): n plants at once, the state as arrays, which
   :func:`bblab.engine.run_loop` advances for a whole Monte-Carlo batch. A period is an
   exact ZOH step for the linear plant; with the nonlinear plant, friction or backlash the
