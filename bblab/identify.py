@@ -9,11 +9,20 @@ beam angle θ (rad).
 The model is the one of :mod:`bblab.model`, written with the quantities a fit can see::
 
     θ̈ = (K_m·u − θ̇)/τ                 motor: time constant τ (s), gain K_m (rad/s per V)
-    ẍ = a·(sin θ + x·θ̇²/g)            spool: rolling gain a (m/s² per rad)
+    ẍ = a·sin θ  [+ a·x·θ̇²/g]         spool: rolling gain a (m/s² per rad)
 
-(τ = 1/p and K_m = b/p in the notation of :class:`bblab.model.Coefficients`; the
-centripetal coefficient c equals a/g in both model variants.) The voltage is held
-constant over each sample (zero-order hold), as the firmware applies it.
+(τ = 1/p and K_m = b/p in the notation of :class:`bblab.model.Coefficients`.) The
+centripetal term in brackets (c = a/g in both model variants) is off by default, as in
+the simulated rig, :mod:`bblab.fit` and ``bblab.simulate(..., centripetal=False)``: with
+the published variant θ is the motor-shaft angle, and the term would be 187.68² too
+large. A log whose plant kept it says so in its metadata (``"centripetal": true``, as the
+shipped example log does). Fitting the wrong spool equation biases a: on noise-free
+data with the term absent from the plant but present in the fit, a comes out 1.2 % high.
+
+The voltage u_k is the one the motor sees, held over [t_k, t_k+1) (zero-order hold);
+θ_k and x_k are the plant's at t_k. A rig logs the *commanded* voltage (before the PWM)
+and a PING position one period old (PROTOCOL.md: the echo is used in the next step);
+:meth:`RunLog.from_result` maps the first through the PWM and shifts the second.
 
 * :func:`fit_motor` fits τ, K_m and the initial angle and rate to θ alone. Between
   samples the motor is linear, so its response is computed exactly.
@@ -38,6 +47,8 @@ from pathlib import Path
 
 import numpy as np
 from scipy import optimize, stats
+
+from .blocks import PWM_COUNTS_PER_VOLT, pwm_quantize
 
 __all__ = [
     "EXAMPLE_LOG",
@@ -130,6 +141,154 @@ class RunLog:
 
     def __len__(self):
         return int(self.time.size)
+
+    @classmethod
+    def from_result(cls, result, *, pwm=None, position_delay=None, command_resolution_V=1e-3,
+                    metadata=None):
+        """A log from a :class:`bblab.result.SimResult`: a rig session or a simulation.
+
+        Use it on a rig session (``rig.step_experiment(...)``, or a session log read back
+        with ``bblab.rig.log.load_log``) or on a ``bblab.simulate.simulate`` result. The
+        measured x and θ are taken from ``result.measured`` (``x_meas_m``,
+        ``theta_meas_rad``), or from the true states when they are absent. Two facts of the
+        rig are undone so that u_k, θ_k and x_k belong to the same sample:
+
+        * the rig logs the commanded voltage, but the motor sees the PWM's
+          ``round(u·255/12)/(255/12)`` V (:func:`bblab.blocks.pwm_quantize`). The wire
+          rounds u to ``command_resolution_V``, so a command logged within that of a
+          half-count boundary could have been applied as either level; each such sample
+          takes the level whose motor response fits the measured θ better (a wrong count
+          shifts θ by K_m·(12/255 V)·T ≈ 14 mrad for good, far above the tilt noise).
+        * the firmware uses the PING echo one period after it was triggered
+          (``firmware/PROTOCOL.md``), so the logged x_k is x(t_{k−1}); the log pairs
+          x_{k+d} with t_k and drops the last d samples.
+
+        Parameters
+        ----------
+        result : bblab.result.SimResult
+            A run at a fixed rate (a rig session with dropped frames is not).
+        pwm : bool, optional
+            Map the logged voltage through the PWM. Default: True for a rig session
+            (``result.meta`` has ``"protocol"``), False otherwise (``bblab.simulate``
+            already logs the applied voltage, after its PWM block when it has one).
+        position_delay : int, optional
+            Samples by which the logged position lags (>= 0). Default: 1 for a rig
+            session, 0 otherwise.
+        command_resolution_V : float
+            Resolution of the logged command (V), >= 0: 1 mV on the wire.
+        metadata : dict, optional
+            Extra metadata, merged over what is taken from ``result.meta`` (``source``,
+            ``simulated``, ``gravity``, ``centripetal``, ``position_delay``, ``pwm``).
+
+        Returns
+        -------
+        RunLog
+
+        Raises
+        ------
+        TypeError
+            ``result`` has no ``time``, ``control``, ``states``.
+        ValueError
+            A negative delay or resolution, or too few samples left.
+
+        Examples
+        --------
+        >>> from bblab import design, model, simulate
+        >>> d = design.place(model.linear(), [-6 + 6j, -6 - 6j, -20, -60])
+        >>> res = simulate.simulate(d, reference=0.02, duration_s=2.0, nonlinear=True,
+        ...                         centripetal=False, pwm=True)
+        >>> log = RunLog.from_result(res)
+        >>> len(log), log.metadata["position_delay"], log.metadata["centripetal"]
+        (201, 0, False)
+        """
+        for name in ("time", "control", "states"):
+            if not hasattr(result, name):
+                raise TypeError(f"result must be a bblab.result.SimResult (no .{name}), got "
+                                f"{type(result).__name__}")
+        meta_in = dict(getattr(result, "meta", None) or {})
+        rig = "protocol" in meta_in
+        pwm = rig if pwm is None else bool(pwm)
+        d = (1 if rig else 0) if position_delay is None else position_delay
+        if not (isinstance(d, (int, np.integer)) and d >= 0):
+            raise ValueError(f"position_delay = {position_delay!r} is out of range; allowed: "
+                             "an integer >= 0 (samples)")
+        d = int(d)
+        if not (command_resolution_V >= 0 and math.isfinite(command_resolution_V)):
+            raise ValueError(f"command_resolution_V = {command_resolution_V!r} is out of range; "
+                             "allowed: finite and >= 0 (V)")
+        measured = getattr(result, "measured", None) or {}
+        states = np.asarray(result.states, dtype=float)
+        x = np.asarray(measured.get("x_meas_m", states[:, 0]), dtype=float)
+        th = np.asarray(measured.get("theta_meas_rad", states[:, 2]), dtype=float)
+        u = np.asarray(result.control, dtype=float)
+        n = u.size - d
+        if n < 10:
+            raise ValueError(f"result has {u.size} samples, {n} after position_delay = {d}; "
+                             "allowed: at least 10")
+        meta = {"source": meta_in.get("source", "SimResult"),
+                "simulated": bool(meta_in.get("source") in ("simulation", "sim rig")
+                                  or "sim" in meta_in),
+                "gravity": float(meta_in.get("gravity", GRAVITY)),
+                "centripetal": _centripetal_of(meta_in),
+                "position_delay": d, "pwm": pwm}
+        meta.update(metadata or {})
+        volt = pwm_quantize(u[:n]) if pwm else u[:n].copy()
+        log = cls(result.time[:n], np.asarray(result.reference, dtype=float)[:n], volt,
+                  x[d:d + n], th[:n], metadata=meta)
+        if pwm and command_resolution_V > 0:
+            log = _resolve_pwm(log, u[:n], command_resolution_V)
+        return log
+
+
+def _centripetal_of(meta):
+    """Whether the plant behind a result's metadata kept the x·θ̇² term (default False)."""
+    blocks = meta.get("blocks")
+    if isinstance(blocks, dict) and "centripetal" in blocks:
+        return bool(blocks.get("nonlinear", True)) and bool(blocks["centripetal"])
+    opts = (meta.get("sim") or {}).get("plant_options") or {}
+    if "centripetal" in opts:
+        return str(opts["centripetal"]).strip().lower() == "true"
+    return bool(meta.get("centripetal", False))
+
+
+def _resolve_pwm(log, command, resolution):
+    """The PWM level of each sample whose logged command is ambiguous, chosen by θ.
+
+    A command within resolution/2 of a half-count boundary may have been applied as the
+    count below or above it. The motor fit is repeated with those voltages free between
+    the two levels (a wrong count leaves a step of K_m·(12/255 V)·T in θ, well above the
+    tilt noise), and each is then snapped to the nearer level.
+    """
+    c = np.abs(command) * PWM_COUNTS_PER_VOLT
+    frac = c - np.floor(c)
+    amb = np.nonzero(np.abs(frac - 0.5) <= 0.5 * resolution * PWM_COUNTS_PER_VOLT + 1e-9)[0]
+    amb = amb[amb < command.size - 1]          # the last voltage moves no logged θ
+    if amb.size == 0:
+        return log
+    sgn = np.where(command[amb] < 0, -1.0, 1.0)
+    lo_hi = np.sort(np.vstack([sgn * np.floor(c[amb]), sgn * (np.floor(c[amb]) + 1.0)]), axis=0)
+    lo_hi = lo_hi / PWM_COUNTS_PER_VOLT
+    volt = log.voltage.copy()
+    m = fit_motor(log)
+    T = log.period
+
+    def resid(p):
+        v = volt.copy()
+        v[amb] = p[4:]
+        return motor_response(p[0], p[1], v, T, p[2], p[3])[0] - log.angle
+
+    x0 = np.concatenate([[m["tau"].value, m["gain"].value, m.nuisance["theta0"],
+                          m.nuisance["omega0"]], volt[amb]])
+    lower = np.concatenate([[1e-5, -np.inf, -np.inf, -np.inf], lo_hi[0]])
+    upper = np.concatenate([[np.inf] * 4, lo_hi[1]])
+    res = optimize.least_squares(resid, np.clip(x0, lower, upper), bounds=(lower, upper),
+                                 x_scale="jac", xtol=1e-10, ftol=1e-10)
+    snapped = np.where(np.abs(res.x[4:] - lo_hi[0]) <= np.abs(res.x[4:] - lo_hi[1]),
+                       lo_hi[0], lo_hi[1])
+    changed = int(np.count_nonzero(~np.isclose(snapped, volt[amb])))
+    volt[amb] = snapped
+    meta = dict(log.metadata, pwm_ambiguous=int(amb.size), pwm_resolved_by_angle=changed)
+    return RunLog(log.time, log.reference, volt, log.position, log.angle, meta)
 
 
 def load_log(path):
@@ -247,10 +406,10 @@ def motor_response(tau, gain, voltage, period, theta0=0.0, omega0=0.0):
 
 
 def plant_response(tau, gain, rolling_gain, voltage, period, x0=(0.0, 0.0, 0.0, 0.0), *,
-                   gravity=GRAVITY, substeps=4):
+                   gravity=GRAVITY, substeps=4, centripetal=False):
     """The sampled response of the full plant (motor exact, spool by RK4 substeps).
 
-    ẍ = a·(sin θ + x·θ̇²/g) is integrated with ``substeps`` RK4 steps per sample along
+    ẍ = a·sin θ (+ a·x·θ̇²/g with ``centripetal``) is integrated with ``substeps`` RK4 steps per sample along
     the exact motor trajectory θ(t), θ̇(t) (which is known in closed form between samples).
 
     Parameters
@@ -269,6 +428,9 @@ def plant_response(tau, gain, rolling_gain, voltage, period, x0=(0.0, 0.0, 0.0, 
         g (m/s²).
     substeps : int
         RK4 steps per sample (>= 1).
+    centripetal : bool
+        Include the x·θ̇² term (as :func:`bblab.model.nonlinear_rhs` does; the simulated
+        rig leaves it out for the published variant).
 
     Returns
     -------
@@ -278,13 +440,14 @@ def plant_response(tau, gain, rolling_gain, voltage, period, x0=(0.0, 0.0, 0.0, 
     Examples
     --------
     >>> y = plant_response(0.0086, 30.1, 1.7748, [0.0] * 101, 0.01, (0.0, 0.0, 0.1, 0.0))
-    >>> round(float(y[0, -1]), 4)       # x = a sin(0.1) t²/2 at t = 1 s, plus a tiny x θ̇² term
+    >>> round(float(y[0, -1]), 4)       # x = a sin(0.1) t²/2 at t = 1 s
     0.0886
     """
     x0 = [float(v) for v in x0]
     th, om, sin_th, om2 = _stage_signals(tau, gain, voltage, period, x0[2], x0[3], substeps)
     a = float(rolling_gain)
-    xv = _spool_rk4(a * sin_th, a / gravity * om2, th.size, substeps, period / substeps,
+    c = a / gravity if centripetal else 0.0
+    xv = _spool_rk4(a * sin_th, c * om2, th.size, substeps, period / substeps,
                     [(x0[0], x0[1], 1.0)], {0})
     return np.vstack([xv, th, om])
 
@@ -548,12 +711,14 @@ def _segments(n, seg):
 
 
 def _spool_basis(a, sin_th, om2, n, starts, substeps, period, gravity):
-    """ψ, φ₁, φ₂ of ẍ = a sin θ + (a/g) θ̇² x at the samples, restarted at ``starts``.
+    """ψ, φ₁, φ₂ of ẍ = a sin θ + (a/g) θ̇² x at the samples, restarted at ``starts``
+    (``gravity`` None: no centripetal term).
 
     ψ is the forced response from rest, φ₁ and φ₂ the free responses to x = 1 and ẋ = 1,
     so on each segment x = ψ + x₀ φ₁ + v₀ φ₂ (the equation is linear in x).
     """
-    xv = _spool_rk4(a * sin_th, a / gravity * om2, n, substeps, period / substeps,
+    stiffness = a / gravity * om2 if gravity is not None else np.zeros_like(om2)
+    xv = _spool_rk4(a * sin_th, stiffness, n, substeps, period / substeps,
                     [(0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)], set(starts))
     return xv[0::2]
 
@@ -582,12 +747,12 @@ def _solve_rolling_gain(signals, x_meas, starts, substeps, period, gravity, a0, 
 
 
 def fit_rolling_gain(log, motor=None, rolling_gain0=1.8, *, segment_s=2.0, level=0.95,
-                     substeps=2, gravity=None, bounds=(0.1, 20.0)):
+                     substeps=2, gravity=None, bounds=(0.1, 20.0), centripetal=None):
     """Fit the rolling gain a to the logged spool position, given the motor fit.
 
     The beam angle θ(t) is taken from the motor model fitted by :func:`fit_motor`
-    (noise-free, known between samples). The spool equation ẍ = a·(sin θ + x·θ̇²/g) is
-    linear in x, so on each segment of ``segment_s`` seconds the position is
+    (noise-free, known between samples). The spool equation ẍ = a·sin θ (+ a·x·θ̇²/g
+    with ``centripetal``) is linear in x, so on each segment of ``segment_s`` seconds the position is
     x = ψ_a + x₀·φ₁ + v₀·φ₂; for every trial a the segment's x₀, v₀ come from linear least
     squares (variable projection) and a minimises the remaining sum of squares.
 
@@ -616,6 +781,10 @@ def fit_rolling_gain(log, motor=None, rolling_gain0=1.8, *, segment_s=2.0, level
         g (m/s²); default the log's metadata ``gravity`` or 9.8.
     bounds : (float, float)
         Search interval for a (m/s² per rad).
+    centripetal : bool, optional
+        Include the x·θ̇² term; default the log's metadata ``centripetal``, else False
+        (the simulated rig and :mod:`bblab.fit` leave it out for the published variant).
+        It must match the plant: the wrong choice biases a.
 
     Returns
     -------
@@ -648,6 +817,9 @@ def fit_rolling_gain(log, motor=None, rolling_gain0=1.8, *, segment_s=2.0, level
         raise ValueError(f"segment_s = {segment_s!r} is out of range; allowed: at least 10 "
                          f"samples (>= {10 * T:g} s)")
     g = float(gravity if gravity is not None else log.metadata.get("gravity", GRAVITY))
+    if centripetal is None:
+        centripetal = bool(log.metadata.get("centripetal", False))
+    g = g if centripetal else None      # _spool_basis: no x·θ̇² term
     if motor is None:
         motor = fit_motor(log, level=level)
     mp = np.array([motor["tau"].value, motor["gain"].value, motor.nuisance["theta0"],

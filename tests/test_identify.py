@@ -112,9 +112,20 @@ def test_plant_response_matches_solve_ivp():
         y = solve_ivp(lambda t, s, uk=uk: f(s, uk), (0, T), y, rtol=1e-11, atol=1e-13).y[:, -1]
         ref.append(y)
     ref = np.array(ref).T
+    # nonlinear_rhs keeps the x·θ̇² term: so must plant_response here
     got = identify.plant_response(TAU, KM, A_PUB, u, T, (0.01, 0.0, 0.05, 0.0), gravity=G,
-                                  substeps=4)
+                                  substeps=4, centripetal=True)
     np.testing.assert_allclose(got, ref, rtol=1e-6, atol=1e-9)
+    # and without it, the plain ẍ = a sin θ (solve_ivp again, the term dropped)
+    y = np.array([0.01, 0.0, 0.05, 0.0])
+    ref = [y]
+    for uk in u[:-1]:
+        y = solve_ivp(lambda t, s, uk=uk: [s[1], A_PUB * np.sin(s[2]), s[3],
+                                           (KM * uk - s[3]) / TAU],
+                      (0, T), y, rtol=1e-11, atol=1e-13).y[:, -1]
+        ref.append(y)
+    got = identify.plant_response(TAU, KM, A_PUB, u, T, (0.01, 0.0, 0.05, 0.0), substeps=4)
+    np.testing.assert_allclose(got, np.array(ref).T, rtol=1e-6, atol=1e-9)
 
 
 def test_motor_fit_recovers_truth_within_ci(motor_fit):
@@ -187,3 +198,70 @@ def test_bad_inputs(tmp_path, log):
     with pytest.raises(TypeError, match="RunLog"):
         identify.fit_motor({"t": [0, 1]})
     assert math.isfinite(log.period)
+
+
+# --- the closed loop of bblab.simulate and of the simulated rig -------------------------------
+
+POLES = [-6 + 6j, -6 - 6j, -20, -60]   # the report's second design (§III)
+
+
+def test_noise_free_simulation_gives_the_true_rolling_gain():
+    """The spool equation must be the plant's: ẍ = a sin θ (no x·θ̇², as the sim rig)."""
+    from bblab import design, simulate
+
+    d = design.place(model.linear(), POLES)
+    for pwm in (False, True):
+        res = simulate.simulate(d, reference=0.02, duration_s=6.0, nonlinear=True,
+                                centripetal=False, pwm=pwm)
+        lg = identify.RunLog.from_result(res)
+        assert lg.metadata["centripetal"] is False and lg.metadata["position_delay"] == 0
+        m = identify.fit_motor(lg)
+        assert m["tau"].value == pytest.approx(TAU, rel=1e-4)
+        assert m["gain"].value == pytest.approx(KM, rel=1e-4)
+        a = identify.fit_rolling_gain(lg, m)["rolling_gain"].value
+        assert a == pytest.approx(A_PUB, rel=1e-3), pwm
+        # the term the plant did not have biases a (the bug this test guards against)
+        wrong = identify.fit_rolling_gain(lg, m, centripetal=True)["rolling_gain"].value
+        assert abs(wrong / A_PUB - 1) > 0.01
+
+
+@pytest.fixture(scope="module")
+def rig_session():
+    from bblab import design
+    from bblab.rig import Rig
+
+    d = design.place(model.linear(), POLES)
+    with Rig.connect("sim", log_dir=False, seed=3) as rig:
+        rig.set_design(d)
+        rig.set_limits(angle_rad=1.5)
+        return rig.step_experiment(0.02, duration_s=6.0)
+
+
+def test_sim_rig_session_identifies_inside_the_intervals(rig_session):
+    lg = identify.RunLog.from_result(rig_session)
+    # a rig session: the commanded voltage goes through the PWM, the PING is one period late
+    assert lg.metadata["pwm"] is True and lg.metadata["position_delay"] == 1
+    assert lg.metadata["centripetal"] is False and lg.simulated
+    assert len(lg) == rig_session.time.size - 1
+    counts = lg.voltage * 255.0 / 12.0
+    np.testing.assert_allclose(counts, np.round(counts), atol=1e-9)
+    m = identify.fit_motor(lg)
+    assert m["tau"].contains(TAU) and m["gain"].contains(KM)
+    assert m["tau"].half_width < 0.02 * TAU
+    a = identify.fit_rolling_gain(lg, m)["rolling_gain"]
+    assert a.contains(A_PUB) and not a.contains(A_COR)
+    assert a.half_width < 0.02 * A_PUB
+    # each correction matters: the logged command as the voltage, or x not shifted
+    raw = identify.RunLog.from_result(rig_session, pwm=False)
+    assert not identify.fit_motor(raw)["gain"].contains(KM)
+    late = identify.RunLog.from_result(rig_session, position_delay=0)
+    assert not identify.fit_rolling_gain(late, m)["rolling_gain"].contains(A_PUB)
+
+
+def test_from_result_bad_inputs(rig_session):
+    with pytest.raises(ValueError, match="position_delay = -1"):
+        identify.RunLog.from_result(rig_session, position_delay=-1)
+    with pytest.raises(ValueError, match="command_resolution_V = -0.001"):
+        identify.RunLog.from_result(rig_session, command_resolution_V=-1e-3)
+    with pytest.raises(TypeError, match="SimResult"):
+        identify.RunLog.from_result({"time": [0.0]})

@@ -20,6 +20,10 @@ firmware runs it:
 * measurement noise: white Gaussian, 1.0 mm on x and 2.0 mrad on θ (assumed; the
   PING and the SCA100T's 10-bit reading are of this order), seeded.
 
+The plant keeps the centripetal term x·θ̇²·a/g of :func:`bblab.model.nonlinear_rhs`
+(unlike the simulated rig, which drops it for the published variant); the metadata says
+so (``"centripetal": true``) and :func:`bblab.identify.fit_rolling_gain` fits it then.
+
 The reference steps 0 → +2 cm (t = 0.5 s) → 0 (3 s) → −2 cm (5.5 s) → 0 (8 s), 10 s in all.
 
 Run from the repository root::
@@ -140,6 +144,8 @@ def simulate_closed_loop(seed=20240607, duration_s=10.0, rate_hz=100.0, *, param
         "parameter_set": params,
         "variant": variant,
         "gravity": p.gravity,
+        # the plant keeps nonlinear_rhs's x·θ̇² term; bblab.identify reads this flag
+        "centripetal": True,
         "rate_hz": rate_hz,
         "duration_s": duration_s,
         "columns": {"t_s": "time (s)", "r_m": "reference position (m)",
