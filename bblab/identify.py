@@ -4,7 +4,10 @@
 The report took every parameter from datasheets and geometry; this module fits them
 to a log instead. A log (:class:`RunLog`, read by :func:`load_log`) holds, at the loop
 rate, the applied voltage u (V), the measured spool position x (m) and the measured
-beam angle θ (rad).
+beam angle θ (rad). :func:`load_log` reads a rig session log (what ``Rig.step_experiment``
+writes to ``data/logs/``, on the real rig or the simulated one) as well as a plain CSV of
+:data:`LOG_COLUMNS`; the shipped example :data:`EXAMPLE_LOG` is a session recorded on the
+simulated rig.
 
 The model is the one of :mod:`bblab.model`, written with the quantities a fit can see::
 
@@ -15,8 +18,8 @@ The model is the one of :mod:`bblab.model`, written with the quantities a fit ca
 centripetal term in brackets (c = a/g in both model variants) is off by default, as in
 the simulated rig, :mod:`bblab.fit` and ``bblab.simulate(..., centripetal=False)``: with
 the published variant θ is the motor-shaft angle, and the term would be 187.68² too
-large. A log whose plant kept it says so in its metadata (``"centripetal": true``, as the
-shipped example log does). Fitting the wrong spool equation biases a: on noise-free
+large. A log whose plant kept it says so in its metadata (``"centripetal": true``, or the
+simulated rig's ``plant_options``). Fitting the wrong spool equation biases a: on noise-free
 data with the term absent from the plant but present in the fit, a comes out 1.2 % high.
 
 The voltage u_k is the one the motor sees, held over [t_k, t_k+1) (zero-order hold);
@@ -49,11 +52,13 @@ import numpy as np
 from scipy import optimize, stats
 
 from .blocks import PWM_COUNTS_PER_VOLT, pwm_quantize
+from .result import SimResult
 
 __all__ = [
     "EXAMPLE_LOG",
     "LOGS_DIR",
     "LOG_COLUMNS",
+    "SESSION_PHASES",
     "Estimate",
     "FitResult",
     "RunLog",
@@ -71,8 +76,13 @@ LOG_COLUMNS = ("t_s", "r_m", "u_V", "x_m", "theta_rad")
 
 #: The folder of the shipped example logs (``data/logs``).
 LOGS_DIR = Path(__file__).resolve().parent.parent / "data" / "logs"
-#: The shipped SIMULATED closed-loop run (made by ``data/logs/make_example_logs.py``).
-EXAMPLE_LOG = LOGS_DIR / "simulated-closed-loop-steps.csv"
+#: The shipped SIMULATED closed-loop run: a session log recorded through the simulated rig
+#: by ``data/logs/make_example_logs.py`` (report's second design, a −4 cm step).
+EXAMPLE_LOG = LOGS_DIR / "simulated-rig-session-steps.csv"
+#: Codes of the ``phase`` column of a rig session log, as :data:`bblab.rig.log.PHASES`
+#: (this module sits below the rig and does not import it; tests/test_identify.py checks
+#: that the two agree).
+SESSION_PHASES = {"idle": 0, "settle": 1, "run": 2, "after": 3}
 
 GRAVITY = 9.8  # m/s^2, the report's g (§II); a log's metadata may override it
 
@@ -291,13 +301,25 @@ def _resolve_pwm(log, command, resolution):
     return RunLog(log.time, log.reference, volt, log.position, log.angle, meta)
 
 
-def load_log(path):
-    """Read a log CSV (columns :data:`LOG_COLUMNS`) and its sidecar ``.json`` metadata.
+def load_log(path, *, phases=("run",)):
+    """Read a logged run: a rig session log, or a CSV of :data:`LOG_COLUMNS`, with its ``.json``.
+
+    A rig session log (the ``session-…``/``simulated-session-…`` CSV that
+    ``Rig.step_experiment`` writes, recognised by its ``time_s`` and ``phase`` columns) is
+    read with :meth:`bblab.result.SimResult.from_csv`, as ``bblab.rig.log.load_log`` reads
+    it: the rows of ``phases`` are kept, the ``.json`` beside it becomes the metadata, and
+    :meth:`RunLog.from_result` turns it into a log (commanded voltage through the PWM,
+    the PING's one-period delay undone). The JSON's keys (label, seed, true values …) are
+    kept in ``metadata``, under those :meth:`RunLog.from_result` sets.
 
     Parameters
     ----------
     path : str or Path
         The CSV file; ``<same stem>.json`` next to it is read when present.
+    phases : sequence of str
+        For a session log: the phases to keep (keys of :data:`SESSION_PHASES`); the
+        default is the recorded step alone, as ``bblab.rig.log.load_log``. Their rows must
+        form one run at a fixed rate.
 
     Returns
     -------
@@ -306,13 +328,14 @@ def load_log(path):
     Raises
     ------
     ValueError
-        A missing file, a missing column, or a non-numeric value (naming row and column).
+        A missing file, a missing column, a non-numeric value (naming row and column), an
+        unknown phase, or no rows of the phases asked for.
 
     Examples
     --------
     >>> log = load_log(EXAMPLE_LOG)
-    >>> log.simulated, round(log.rate_hz), len(log)
-    (True, 100, 1001)
+    >>> log.simulated, round(log.rate_hz), len(log), log.metadata["position_delay"]
+    (True, 100, 800, 1)
     """
     path = Path(path)
     if not path.is_file():
@@ -322,10 +345,14 @@ def load_log(path):
     if not rows:
         raise ValueError(f"log file {path.name!r} is empty")
     header = [h.strip() for h in rows[0]]
+    meta_path = path.with_suffix(".json")
+    meta = json.loads(meta_path.read_text(encoding="utf-8")) if meta_path.is_file() else {}
+    if "time_s" in header and "phase" in header:
+        return _load_session(path, meta, phases)
     missing = [c for c in LOG_COLUMNS if c not in header]
     if missing:
         raise ValueError(f"log file {path.name!r} has no column {missing[0]!r}; "
-                         f"required: {list(LOG_COLUMNS)}")
+                         f"required: {list(LOG_COLUMNS)} (or a rig session log)")
     idx = [header.index(c) for c in LOG_COLUMNS]
     data = np.empty((len(rows) - 1, len(LOG_COLUMNS)))
     for i, row in enumerate(rows[1:]):
@@ -335,9 +362,28 @@ def load_log(path):
             except (ValueError, IndexError):
                 raise ValueError(f"log file {path.name!r}, row {i + 2}, column "
                                  f"{LOG_COLUMNS[j]!r}: not a number") from None
-    meta_path = path.with_suffix(".json")
-    meta = json.loads(meta_path.read_text(encoding="utf-8")) if meta_path.is_file() else {}
     return RunLog(*data.T, metadata=meta)
+
+
+def _load_session(path, meta, phases):
+    """A rig session log as a RunLog, through SimResult.from_csv and RunLog.from_result."""
+    bad = [p for p in phases if p not in SESSION_PHASES]
+    if bad or not phases:
+        raise ValueError(f"phases = {tuple(phases)!r} is out of range; allowed: a non-empty "
+                         f"selection of {list(SESSION_PHASES)}")
+    try:
+        res = SimResult.from_csv(path)
+    except ValueError as e:
+        raise ValueError(f"log file {path.name!r} is not a rig session log: {e}") from None
+    keep = np.isin(res.measured["phase"], [SESSION_PHASES[p] for p in phases])
+    if not np.any(keep):
+        raise ValueError(f"log file {path.name!r} has no rows of phases {tuple(phases)!r}")
+    run = SimResult(res.time[keep], res.states[keep], res.control[keep], res.reference[keep],
+                    {k: v[keep] for k, v in res.measured.items()},
+                    [tuple(e) for e in meta.get("events", [])], meta)
+    log = RunLog.from_result(run)
+    return RunLog(log.time, log.reference, log.voltage, log.position, log.angle,
+                  metadata={**meta, **log.metadata})
 
 
 def _check_motor(tau, gain):

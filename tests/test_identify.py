@@ -1,4 +1,4 @@
-"""Tests for bblab.identify and the shipped SIMULATED example log.
+"""Tests for bblab.identify and the shipped SIMULATED example log (a simulated-rig session).
 
 Truth values are pinned from the report's parameters (§II, report-claims.md):
 τ = J_sys·R/K_t², K_m = 1/K_t, a = m·g/(m + J/l²); sampled responses are compared with
@@ -8,6 +8,8 @@ independent computations (python-control's ZOH discretization, scipy's solve_ivp
 import importlib.util
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import control
@@ -19,7 +21,8 @@ from bblab import identify, model
 
 ROOT = Path(__file__).resolve().parent.parent
 LOGS = ROOT / "data" / "logs"
-LOG = LOGS / "simulated-closed-loop-steps.csv"
+LOG = LOGS / "simulated-rig-session-steps.csv"
+META = json.loads(LOG.with_suffix(".json").read_text(encoding="utf-8"))
 
 # the report's numbers (§II)
 M, J, L, G = 0.0094, 9.06e-6, 0.0146, 9.8
@@ -63,26 +66,74 @@ def test_pinned_truth():
 
 def test_log_is_labelled_simulated(log):
     assert "simulated" in LOG.name
-    meta = json.loads(LOG.with_suffix(".json").read_text(encoding="utf-8"))
-    assert meta["simulated"] is True and "SIMULATED" in meta["label"]
-    assert "SIMULATED" in LOG.read_text(encoding="utf-8").splitlines()[0]
-    assert log.simulated
+    assert META["simulated"] is True and META["label"].startswith("SIMULATED")
+    assert "not a real rig" in META["label"]
+    assert META["source"] == "sim rig" and META["seed"] == META["sim"]["seed"]
+    assert log.simulated and log.metadata["label"] == META["label"]
     assert log.rate_hz == pytest.approx(100.0)
-    assert meta["true"]["tau_s"] == pytest.approx(TAU, rel=1e-9)
-    assert meta["true"]["rolling_gain"] == pytest.approx(A_PUB, rel=1e-9)
-    # the run stayed on the beam and in a sane range
-    assert meta["true_state_max_abs"]["x"] < 0.1
+    assert META["true"]["tau_s"] == pytest.approx(TAU, rel=1e-9)
+    assert META["true"]["gain_rad_per_s_per_V"] == pytest.approx(KM, rel=1e-9)
+    assert META["true"]["rolling_gain"] == pytest.approx(A_PUB, rel=1e-9)
+    # a complete session: nothing dropped or corrupt, the run never faulted, stayed on the beam
+    assert META["status"] == "ok" and META["events"] == []
+    assert META["counts"]["dropped"] == 0 and META["counts"]["corrupt"] == 0
+    assert np.max(np.abs(log.position)) < 0.05
     assert np.max(np.abs(log.voltage)) < 12.0
 
 
-def test_script_regenerates_the_shipped_log(log):
-    cols, meta = _generator().simulate_closed_loop()
-    for name, arr in zip(identify.LOG_COLUMNS,
-                         (log.time, log.reference, log.voltage, log.position, log.angle)):
-        np.testing.assert_allclose(cols[name], arr, atol=1e-6, err_msg=name)
-    shipped = json.loads(LOG.with_suffix(".json").read_text(encoding="utf-8"))
-    assert meta["seed"] == shipped["seed"]
-    assert meta["controller"] == shipped["controller"]
+def test_log_is_a_rig_session_in_the_clients_format(log):
+    """The shipped CSV is what Rig.step_experiment writes, read as a student reads theirs."""
+    from bblab.rig import log as rig_log
+
+    header = LOG.read_text(encoding="utf-8").splitlines()[0].split(",")
+    assert tuple(header) == rig_log.LOG_COLUMNS == tuple(META["log_columns"])
+    assert identify.SESSION_PHASES == rig_log.PHASES
+    session = rig_log.load_log(LOG)               # the run rows, as a SimResult
+    assert session.time.size == round(META["duration_s"] * 100) + 1
+    ref = identify.RunLog.from_result(session)
+    assert len(log) == session.time.size - 1      # the PING's delay costs one sample
+    for name in ("time", "reference", "voltage", "position", "angle"):
+        np.testing.assert_array_equal(getattr(log, name), getattr(ref, name), err_msg=name)
+    # the step as recorded: from +2 cm to -2 cm
+    assert set(np.unique(log.reference)) == {META["reference"]}
+    assert META["start"] == pytest.approx(0.02) and META["reference"] == pytest.approx(-0.02)
+    # the settle rows are in the file, and load_log can be asked for them
+    settle = identify.load_log(LOG, phases=("settle",))
+    assert len(settle) == round(META["settle_s"] * 100)
+    with pytest.raises(ValueError, match="phases"):
+        identify.load_log(LOG, phases=("warmup",))
+
+
+def test_identify_does_not_import_the_rig():
+    code = ("import sys, bblab.identify as i; i.load_log(i.EXAMPLE_LOG); "
+            "print(any(m.startswith('bblab.rig') for m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=ROOT)
+    assert out.stdout.strip() == "False"
+
+
+def test_script_regenerates_the_shipped_log(tmp_path):
+    """A new recording matches the shipped files.
+
+    Numerically, not byte for byte: the firmware's float32 port calls the C library's
+    asinf, which may differ by an ulp across platforms.
+    """
+    from bblab.result import SimResult
+
+    path = _generator().record_session(tmp_path)
+    assert path.name == LOG.name and sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [LOG.name, LOG.with_suffix(".json").name])
+    new, old = SimResult.from_csv(path), SimResult.from_csv(LOG)
+    assert new.time.size == old.time.size
+    np.testing.assert_allclose(new.time, old.time, atol=1e-9)
+    np.testing.assert_allclose(new.control, old.control, atol=2e-3)
+    np.testing.assert_allclose(new.states, old.states, atol=2e-4)
+    for k in ("x_meas_m", "theta_meas_rad", "phase", "seq"):
+        np.testing.assert_allclose(new.measured[k], old.measured[k], atol=2e-4, err_msg=k)
+    meta = json.loads(path.with_suffix(".json").read_text(encoding="utf-8"))
+    for k in ("label", "seed", "sim", "K", "Nbar", "settings", "reference", "start",
+              "settle_s", "duration_s", "design", "true", "counts", "protocol"):
+        assert meta[k] == META[k], k
 
 
 def test_motor_response_matches_zoh_discretization():
@@ -128,6 +179,19 @@ def test_plant_response_matches_solve_ivp():
     np.testing.assert_allclose(got, np.array(ref).T, rtol=1e-6, atol=1e-9)
 
 
+def _sensor_noise(raw, measured, option):
+    """σ of a logged sensor: the sim rig's noise and the raw reading's quantization, q²/12,
+    with q the local step per raw count (from the session log's own raw and SI columns)."""
+    from bblab.rig import log as rig_log
+
+    s = rig_log.load_log(LOG)
+    counts, value = s.measured[raw], s.measured[measured]
+    u, i = np.unique(counts, return_index=True)
+    step = np.abs(np.diff(value[i]) / np.diff(u))
+    q = np.interp(counts, 0.5 * (u[1:] + u[:-1]), step)
+    return math.sqrt(META["sim"][option] ** 2 + float(np.mean(q**2)) / 12.0)
+
+
 def test_motor_fit_recovers_truth_within_ci(motor_fit):
     tau, gain = motor_fit["tau"], motor_fit["gain"]
     assert motor_fit.success
@@ -137,8 +201,9 @@ def test_motor_fit_recovers_truth_within_ci(motor_fit):
     assert tau.level == 0.95 and tau.unit == "s"
     assert motor_fit.motor_pole == pytest.approx(1 / TAU, rel=0.02)
     assert motor_fit.input_gain == pytest.approx(KM / TAU, rel=0.02)
-    # residual noise = the 2 mrad the generator added
-    assert motor_fit.noise["angle"] == pytest.approx(2.0e-3, rel=0.1)
+    # residual noise = the rig's angle noise plus the tilt sensor's ADC quantization
+    assert motor_fit.noise["angle"] == pytest.approx(_sensor_noise("adc", "theta_meas_rad",
+                                                                   "noise_theta_rad"), rel=0.1)
 
 
 def test_rolling_gain_fit_recovers_truth_and_rejects_corrected(rolling_fit):
@@ -147,19 +212,27 @@ def test_rolling_gain_fit_recovers_truth_and_rejects_corrected(rolling_fit):
     assert a.contains(A_PUB)
     assert not a.contains(A_COR)      # the log tells the two variants apart
     assert a.half_width < 0.05 * A_PUB
-    assert rolling_fit.noise["position"] == pytest.approx(1.0e-3, rel=0.1)
-    assert rolling_fit.nuisance["segments"] == 5
+    assert rolling_fit.noise["position"] == pytest.approx(
+        _sensor_noise("echo_us", "x_meas_m", "noise_x_m"), rel=0.1)
+    assert rolling_fit.nuisance["segments"] == 4     # 8 s in 2 s segments
 
 
 def test_fit_recovers_other_parameters():
-    """A log from a different plant: the fit follows the data, not the defaults."""
+    """A session on a simulated rig with other parameters: the fit follows the data."""
+    from bblab import design
+    from bblab.rig import Rig
+
     p = {"gravity": G, "spool": {"mass": M, "inertia": 7.5e-6, "rolling_radius": L},
          "motor": {"torque_constant": KT, "resistance": 20.0, "system_inertia": JSYS,
                    "gear_ratio": 187.68}}
     tau_true = JSYS * 20.0 / KT**2
     a_true = M * G / (M + 7.5e-6 / L**2)
-    cols, meta = _generator().simulate_closed_loop(seed=11, duration_s=6.0, params=p)
-    lg = identify.RunLog(*[cols[c] for c in identify.LOG_COLUMNS], metadata=meta)
+    d = design.place(model.linear(), POLES)
+    with Rig.connect("sim", log_dir=False, seed=11, params=p) as rig:
+        rig.set_design(d)
+        rig.set_limits(angle_rad=1.5)
+        res = rig.step_experiment(-0.02, duration_s=6.0, start=0.02, settle_s=2.0)
+    lg = identify.RunLog.from_result(res)
     m = identify.fit_motor(lg)
     assert m["tau"].contains(tau_true) and not m["tau"].contains(TAU)
     a = identify.fit_rolling_gain(lg, m)["rolling_gain"]

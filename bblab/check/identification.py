@@ -20,7 +20,7 @@ __all__ = ["EXAMPLE_LOG", "motor_time_constant", "system_inertia", "tau_interval
 
 #: The shipped SIMULATED example log that notebook 03 fits (``bblab.identify.EXAMPLE_LOG``).
 EXAMPLE_LOG = (Path(__file__).resolve().parent.parent.parent / "data" / "logs"
-               / "simulated-closed-loop-steps.csv")
+               / "simulated-rig-session-steps.csv")
 
 
 def torque_constant(value):
