@@ -6,11 +6,15 @@
   (:mod:`bblab.rig.simrig`) drives it from the firmware port :mod:`bblab.rig.firmware`
   (float32, byte-identical with the C++ core), and :class:`bblab.simulate.blocks.DiscreteController`
   (the same control law in float64) drives it in the tests against the engine.
-* ``_Dynamics`` (private): n plants at once, the state as arrays, which
+* ``_Dynamics`` (private): n plants at once, the state as arrays, which the numpy engine of
   :func:`bblab.simulate.engine.run_loop` advances for a whole Monte-Carlo batch. A period is an
   exact ZOH step for the linear plant; with the nonlinear plant, friction or backlash the
   motor (linear under a held voltage) is solved exactly and the spool is integrated with
   fixed RK4 substeps. The spool stays where it fell once it leaves the beam.
+
+With numba, :class:`Plant` steps through the compiled kernel (:mod:`bblab.simulate.kernel`),
+the same code that runs :func:`bblab.simulate.simulate` and the batch, in a few microseconds;
+without it, the numpy code above (or its scalar form for the smooth plant).
 
 Both are reachable as ``bblab.simulate.<name>``.
 """
@@ -23,6 +27,7 @@ import numpy as np
 import scipy.linalg
 
 from .. import model as _model
+from . import kernel as _kernel
 
 __all__ = ["Plant", "plant_coefficients"]
 
@@ -53,9 +58,10 @@ def _zoh(params, variant, rate_hz):
     if params is None or isinstance(params, str):
         key = ("zoh", _plant_key(params), variant, float(rate_hz))
         if key not in _LINEAR_CACHE:
-            from ..design.placement import discretize
+            from ..design.placement import discretize, single_threaded
 
-            _LINEAR_CACHE[key] = discretize(_linear(params, variant), rate_hz)
+            with single_threaded():
+                _LINEAR_CACHE[key] = discretize(_linear(params, variant), rate_hz)
         return _LINEAR_CACHE[key]
     return None
 
@@ -70,7 +76,15 @@ def plant_coefficients(params=None, variant="published", *, load=False, centripe
     >>> round(plant_coefficients()["a"], 4)
     1.7748
     """
-    c = _model.coefficients(params, variant, load=load)
+    shipped = params is None or (isinstance(params, str) and not params.endswith(".json")
+                                 and "/" not in params and "\\" not in params)
+    if shipped:  # a shipped set (a name, not a file the user may edit): read it once
+        key = ("coefficients", params, variant, bool(load))
+        if key not in _LINEAR_CACHE:
+            _LINEAR_CACHE[key] = _model.coefficients(params, variant, load=load)
+        c = _LINEAR_CACHE[key]
+    else:
+        c = _model.coefficients(params, variant, load=load)
     return {
         "a": c.rolling_gain,
         "c": c.centripetal if centripetal else 0.0,
@@ -156,7 +170,10 @@ class _Dynamics:
             M[:, 3, 0] = -lam
             M[:, 3, 3] = -p
             M[:, 3, 4] = b
-            E = scipy.linalg.expm(M * dt)
+            from ..design.placement import single_threaded
+
+            with single_threaded():  # n small matrices: no use for BLAS threads
+                E = scipy.linalg.expm(M * dt)
             self._zoh[key] = (E[:, :4, :4], E[:, :4, 4])
         return self._zoh[key]
 
@@ -405,6 +422,8 @@ class Plant:
             beam_half_length_m=beam_half_length_m,
         )
         self.time = 0.0
+        self._st = np.zeros(_kernel.N_ST)
+        self._kernel_args = {}
 
     def reset(self, x0=None):
         """Put the plant at rest in ``x0`` = [x, x_dot, theta, theta_dot] (default all zero)."""
@@ -436,12 +455,51 @@ class Plant:
         if not math.isfinite(u_volts):
             raise ValueError(f"u_volts = {u_volts!r} is out of range; allowed: finite (V)")
         d = self._dyn
-        if d.nonlinear and not (d.friction or d.backlash or d.fallen[0] or d.co["lam"][0]):
+        if (d.exact or not d.co["lam"][0]) and _kernel.enabled():
+            self._compiled(float(u_volts), float(dt_s))
+        elif d.nonlinear and not (d.friction or d.backlash or d.fallen[0] or d.co["lam"][0]):
             self._smooth(float(u_volts), float(dt_s))
         else:
             d.advance(float(u_volts), float(dt_s))
         self.time += dt_s
         return self.state
+
+    def _compiled(self, u, dt):
+        # one period in the compiled kernel (bblab.simulate.kernel), the same code as run_loop's
+        d = self._dyn
+        key = round(dt, 15)
+        args = self._kernel_args.get(key)
+        if args is None:
+            if len(self._kernel_args) > 64:  # jittering periods (firmware in the loop)
+                self._kernel_args.clear()
+            m = max(1, math.ceil(dt / d.substep_s - 1e-9))
+            co = np.zeros(_kernel.N_CO)
+            for col, name in ((_kernel.C_A, "a"), (_kernel.C_C, "c"), (_kernel.C_P, "p"),
+                              (_kernel.C_B, "b"), (_kernel.C_LAM, "lam")):
+                co[col] = d.co[name][0]
+            if d.friction:
+                co[_kernel.C_MUC], co[_kernel.C_MUS] = d.mu_c[0], d.mu_s[0]
+            if d.backlash:
+                co[_kernel.C_HALF] = d.half[0]
+            tabs = np.zeros((1, 3, 2 * m + 1))
+            zoh = np.zeros(20)
+            if d.exact:
+                Phi, Gam = d._zoh_matrices(dt)
+                zoh[:16], zoh[16:] = Phi[0].reshape(16), Gam[0]
+            else:
+                _kernel.compiled()["motor_table"](float(co[_kernel.C_P]), dt, m, tabs[0])
+            args = (co, tabs, zoh, np.zeros(1), np.ones(1, dtype=bool), np.empty((1, 2 * m + 1)),
+                    np.empty((1, 2 * m + 1)), dt, m, d.exact, d.nonlinear, d.friction,
+                    d.backlash, d.v_eps if d.friction else 0.0)
+            self._kernel_args[key] = args
+        st = self._st
+        st[0], st[1], st[2], st[3], st[4] = d.x[0], d.v[0], d.th[0], d.om[0], d.thb[0]
+        st[5] = 1.0 if d.fallen[0] else 0.0
+        _kernel.compiled()["plant_step"](st, *args[:7], u, *args[7:])
+        d.x[0], d.v[0], d.th[0], d.om[0], d.thb[0] = st[0], st[1], st[2], st[3], st[4]
+        if d.beam_ends and not d.fallen[0] and abs(st[0]) > d.L:
+            d.fallen[0] = True
+            d.v[0] = 0.0
 
     def _smooth(self, u, dt):
         # _Dynamics._split for one plant without friction, backlash or load, in plain floats:
