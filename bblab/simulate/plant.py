@@ -79,7 +79,7 @@ def plant_coefficients(params=None, variant="published", *, load=False, centripe
     shipped = params is None or (isinstance(params, str) and not params.endswith(".json")
                                  and "/" not in params and "\\" not in params)
     if shipped:  # a shipped set (a name, not a file the user may edit): read it once
-        key = ("coefficients", params, variant, bool(load))
+        key = ("coefficients", _plant_key(params), variant, bool(load))  # the active plant too
         if key not in _LINEAR_CACHE:
             _LINEAR_CACHE[key] = _model.coefficients(params, variant, load=load)
         c = _LINEAR_CACHE[key]
