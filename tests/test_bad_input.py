@@ -503,3 +503,22 @@ def test_params_whose_model_overflows_are_refused_by_every_command(
     err = fails(capsys, *command, "--params", params_file(tmp_path, body))
     assert "is not finite (the parameter set 'p' is out of floating-point range)" in err
     assert "allowed" in err
+
+
+@pytest.mark.parametrize("field, value", [("integral_gain", float("inf")),
+                                          ("integral_gain", float("nan")),
+                                          ("saturation_V", float("inf")),
+                                          ("saturation_V", float("nan"))])
+def test_blocks_refuse_infinite_and_nan_settings_by_name(field, value):
+    from bblab.simulate.blocks import Blocks
+    with pytest.raises(ValueError, match=rf"^{field} = {value!r} is out of range; allowed: "
+                                         r"finite"):
+        Blocks(**{field: value})
+
+
+@pytest.mark.parametrize("field, value", [("integral_gain", float("inf")),
+                                          ("v_limit", float("inf"))])
+def test_the_discrete_controller_refuses_infinite_settings_by_name(field, value):
+    from bblab.simulate.blocks import DiscreteController
+    with pytest.raises(ValueError, match=rf"^{field} = inf is out of range; allowed: finite"):
+        DiscreteController([13.9, 3.2, 0.64, -0.007], **{field: value})

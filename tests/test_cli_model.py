@@ -61,3 +61,18 @@ def test_diagnose_lists_every_dependency():
     assert set(d["packages"]) == {"control", "numpy", "scipy", "sympy", "matplotlib", "ipywidgets", "nbval",
                                   "pyserial"}
     assert all(d["packages"].values())
+
+
+def test_diagnose_with_a_port_that_is_not_there_exits_1_and_names_it(tmp_path):
+    missing = str(tmp_path / "no-such-port")
+    r = bblab("diagnose", "--port", missing)
+    assert r.returncode == 1, r.stdout
+    assert f"rig on {missing} has problems" in r.stdout and "environment OK" in r.stdout
+    d = json.loads(bblab("diagnose", "--port", missing, "--json").stdout)
+    assert d["ok"] is False and d["environment_ok"] is True and d["rig"]["ok"] is False
+
+
+def test_diagnose_with_the_simulated_rig_exits_0():
+    r = bblab("diagnose", "--port", "sim")
+    assert r.returncode == 0, r.stdout
+    assert "rig OK" in r.stdout and "environment OK" in r.stdout

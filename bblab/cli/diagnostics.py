@@ -68,12 +68,15 @@ def diagnose(port=None, *, file=None):
     Returns
     -------
     dict
-        The environment report, with a ``rig`` entry when a port was checked.
+        The environment report, with a ``rig`` entry when a port was checked; ``ok`` is
+        False when the environment or (with a port) the rig has a problem, and
+        ``environment_ok`` covers the environment alone.
     """
     import sys
 
     out = file or sys.stdout
     r = environment_report()
+    r["environment_ok"] = r["ok"]
     print(f"bblab {r['bblab']} on Python {r['python']}", file=out)
     for name, ver in r["packages"].items():
         print(f"  {name:<11} {ver if ver else 'MISSING: pip install ' + name}", file=out)
@@ -88,5 +91,10 @@ def diagnose(port=None, *, file=None):
             r["rig"] = rig_diagnose.diagnose_rig(port)
             for k, v in r["rig"].items():
                 print(f"  rig {k}: {v}", file=out)
-    print("environment OK" if r["ok"] else "environment has problems (see above)", file=out)
+        rig_ok = bool(r["rig"].get("ok"))
+        if not rig_ok:      # a rig that was asked for and is not there is a problem too
+            r["ok"] = False
+        print("rig OK" if rig_ok else f"rig on {port} has problems (see above)", file=out)
+    print("environment OK" if r["environment_ok"] else "environment has problems (see above)",
+          file=out)
     return r

@@ -317,8 +317,11 @@ class DiscreteController:
             raise ValueError(f"K = {K.tolist()} is out of range; allowed: 4 finite gains")
         self.K = K
         self.Nbar = float(K[0] if Nbar is None else Nbar)
-        if not (v_limit > 0):
-            raise ValueError(f"v_limit = {v_limit!r} is out of range; allowed: > 0 (V)")
+        if not (np.isfinite(v_limit) and v_limit > 0):
+            raise ValueError(f"v_limit = {v_limit!r} is out of range; allowed: finite and > 0 (V)")
+        if not np.isfinite(integral_gain):
+            raise ValueError(f"integral_gain = {integral_gain!r} is out of range; allowed: finite "
+                             "(V/(m s))")
         self.v_limit = float(v_limit)
         self.pwm = bool(pwm)
         self.rate_hz = float(rate_hz)
@@ -445,10 +448,15 @@ class Blocks:
             )
         if not (0.0 <= self.alpha < 1.0):
             raise ValueError(f"alpha = {self.alpha!r} is out of range; allowed: 0 <= alpha < 1")
-        if self.saturation_V is not None and not (self.saturation_V > 0):
+        if self.saturation_V is not None and not (np.isfinite(self.saturation_V)
+                                                  and self.saturation_V > 0):
             raise ValueError(
-                f"saturation_V = {self.saturation_V!r} is out of range; allowed: > 0 (V) or None"
+                f"saturation_V = {self.saturation_V!r} is out of range; allowed: finite and > 0 "
+                "(V), or None for no saturation"
             )
+        if not np.isfinite(self.integral_gain):
+            raise ValueError(f"integral_gain = {self.integral_gain!r} is out of range; allowed: "
+                             "finite (V/(m s))")
         _nonneg("deadzone_V", self.deadzone_V, "V")
         _nonneg("noise_x_m", self.noise_x_m, "m")
         _nonneg("noise_theta_rad", self.noise_theta_rad, "rad")
