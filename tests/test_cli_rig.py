@@ -29,6 +29,11 @@ def test_ports_marks_known_usb_ids(monkeypatch, capsys):
     assert out[1].startswith("  /dev/ttyUSB7") and "CP210x" in out[1]
 
 
+#: Reply timeout (wall s) for a rig served in real time by another process: a loaded CI host
+#: may not schedule the server for seconds; a rig that answers passes at once.
+SERVED_S = 60.0
+
+
 def _serve(*extra):
     proc = subprocess.Popen([sys.executable, "-m", "bblab", "rig", "serve", "--speedup", "10",
                              *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -43,7 +48,7 @@ def test_serve_prints_a_url_that_speaks_the_protocol(pty):
     proc, url = _serve("--seed", "3", *(["--pty"] if pty else []))
     try:
         assert url.startswith("/dev/") if pty else url.startswith("socket://127.0.0.1:")
-        with Rig.connect(url) as rig:
+        with Rig.connect(url, reply_timeout=SERVED_S) as rig:
             assert rig.firmware == "1.0.0"
             rig.set_design([13.9274, 3.2497, 0.6386, -0.0069])
             rig.set_limits(angle_rad=1.5, watchdog_ms=10000)   # 1 s wall at 10x: CI pauses
@@ -57,7 +62,7 @@ def test_serve_prints_a_url_that_speaks_the_protocol(pty):
 def test_serve_with_faults_counts_them():
     proc, url = _serve("--seed", "1", "--fault", "drop=0.1,corrupt=0.1")
     try:
-        with Rig.connect(url) as rig:
+        with Rig.connect(url, reply_timeout=SERVED_S) as rig:
             rig.record(1.0, stall_s=10.0)
             assert rig.dropped > 0 and rig.corrupt > 0
     finally:

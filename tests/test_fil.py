@@ -32,6 +32,9 @@ pytestmark = [
 ]
 
 FREQ = 16_000_000
+#: Read timeout (wall s) on a served pty: a loaded host may not schedule the harness for
+#: seconds; a reply that comes passes at once.
+SERVED_S = 60.0
 PERIOD_CYCLES = FREQ // 100                      # PROTOCOL.md: 100 Hz
 # docs/report-claims.md: poles −6±6j, −20, −60 → K = [13.9198 3.2479 0.6386 −0.0069]; bblab.design
 # gives 13.9274 (A[1,2] = 1.7748, not the report's printed 1.7758): use the design's.
@@ -292,7 +295,7 @@ def test_pty_speaks_the_protocol_and_resets_on_open(elf):
         assert fr.port.startswith("/dev/")
         fr.start(speedup=None)
         time.sleep(0.2)                 # the board boots and prints READY to nobody
-        with serial.Serial(fr.port, P.BAUDRATE, timeout=1.0) as s:
+        with serial.Serial(fr.port, P.BAUDRATE, timeout=SERVED_S) as s:
             # fresh: opening reset it; the harness marks it simulated (PROTOCOL.md v1.1)
             assert s.readline() == b"READY proto=1 fw=1.0.0 sim=fil\n"
             s.write(b"VER\nFOO\n")
@@ -313,12 +316,13 @@ def test_a_host_that_pauses_loses_no_byte_of_the_pty(elf):
         fr.advance(6.0)
         assert fr.harness.query()["hostq"] > 0       # the backlog is in use
         s.write(b"TEL 0\n")
-        data, quiet = b"", 0
-        while quiet < 20:                  # read while stepping: the backlog drains per step
+        data, deadline = b"", time.monotonic() + SERVED_S
+        # read while stepping (the backlog drains per step) until the reply to TEL 0, the last
+        # thing the sketch sends: counting quiet reads instead would end early when uart_pty's
+        # thread is starved on a loaded host with bytes still in its FIFO
+        while data.count(b"\nOK\n") < 2 and time.monotonic() < deadline:
             fr.advance(0.01)
-            chunk = s.read(1 << 16)
-            data += chunk
-            quiet = quiet + 1 if not chunk and fr.harness.query()["hostq"] == 0 else 0
+            data += s.read(1 << 16)
         q = fr.harness.query()
         tapped = [f.encode() for _, f in fr.frames]
     assert q["hostq_lost"] == 0
@@ -417,7 +421,7 @@ def test_serve_prints_the_pty_and_stops(elf):
     while not out and time.monotonic() < deadline:
         time.sleep(0.02)
     assert out and str(out[0]).startswith("/dev/")
-    with serial.Serial(out[0], P.BAUDRATE, timeout=1.0) as s:
+    with serial.Serial(out[0], P.BAUDRATE, timeout=SERVED_S) as s:
         assert s.readline().startswith(b"READY proto=1")
     th.join(10)
     assert out[-1] == 0
@@ -437,12 +441,15 @@ def test_cli_rig_serve_firmware(elf):
     try:
         port = proc.stdout.readline().strip()
         assert port.startswith("/dev/"), port + proc.stderr.read()
-        with serial.Serial(port, P.BAUDRATE, timeout=2.0) as s:
+        with serial.Serial(port, P.BAUDRATE, timeout=SERVED_S) as s:
             # opening resets the board; pyserial may flush part of READY as it opens (the
-            # client rides this out the same way: it asks VER)
+            # client rides this out the same way: it asks VER). Served FIL runs paced to the
+            # wall clock, slower than real time on a loaded host: read until the reply comes.
             time.sleep(0.5)
             s.write(b"VER\n")
-            lines = [s.readline() for _ in range(2)]
+            lines = [s.readline()]
+            while lines[-1] and not lines[-1].startswith(b"VER") and len(lines) < 4:
+                lines.append(s.readline())
             assert b"VER proto=1 fw=1.0.0 sim=fil\n" in lines, lines
     finally:
         proc.terminate()

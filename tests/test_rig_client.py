@@ -31,6 +31,9 @@ from bblab.rig.simrig import SimRig
 from bblab.simulate.result import SimResult
 
 DESIGN = design.place(model.linear(), [-6 + 6j, -6 - 6j, -20, -60])
+#: Reply timeout (wall s) for a rig served in real time on a thread or another process: a
+#: loaded CI host may not schedule the server for seconds; a rig that answers passes at once.
+SERVED_S = 60.0
 
 
 @pytest.fixture(autouse=True)
@@ -77,7 +80,7 @@ def test_sim_in_process_step(tmp_path):
 def test_sim_over_socket_end_to_end():
     with SimServer(SimRig(seed=4), speedup=10) as srv:
         assert srv.url.startswith("socket://127.0.0.1:")
-        with Rig.connect(srv.url) as rig:
+        with Rig.connect(srv.url, reply_timeout=SERVED_S) as rig:
             res = _step(rig, **REAL_TIME)
             assert rig.dropped == 0 and rig.corrupt == 0
         assert srv.connections == 1
@@ -92,7 +95,7 @@ def test_sim_over_pty_resets_on_each_open():
     with SimServer(SimRig(seed=5), speedup=10, pty=True) as srv:
         assert srv.url.startswith("/dev/")
         for _ in range(2):
-            with Rig.connect(srv.url) as rig:
+            with Rig.connect(srv.url, reply_timeout=SERVED_S) as rig:
                 _check_step(_step(rig, 1.0, **REAL_TIME), 1.0)
         assert srv.connections == 2
 
@@ -153,7 +156,7 @@ def test_disconnect_over_socket_keeps_every_frame_received():
     # the link drops after the 40th frame: a frame count, not wall time, so the connect and
     # the set-up finish first however loaded the machine is, and the host gets all 40
     with (SimServer(SimRig(faults="disconnect_after=40"), speedup=10) as srv,
-          Rig.connect(srv.url) as rig):
+          Rig.connect(srv.url, reply_timeout=SERVED_S) as rig):
         rig.set_design(DESIGN)
         rig.set_limits(angle_rad=1.5, watchdog_ms=10000)
         with pytest.raises(RigDisconnected) as e:
@@ -388,7 +391,8 @@ def _served(kind):
 def test_the_rig_says_whether_it_is_simulated_over_every_transport(kind, simulated, tmp_path):
     srv = _served(kind)
     with srv or contextlib.nullcontext():
-        with Rig.connect(srv.url if srv else "sim", log_dir=tmp_path) as rig:
+        with Rig.connect(srv.url if srv else "sim", log_dir=tmp_path,
+                         reply_timeout=SERVED_S) as rig:
             assert rig.simulated is simulated
             assert rig.simulation == ("port" if simulated else None)
             rig.record(0.1, stall_s=10.0)

@@ -97,6 +97,9 @@ class Rig(Stream):
                  reply_timeout=2.0):  # a rig answers in ~1 ms; 2 s rides out a loaded host
         self._init_stream(ser, port)
         self.sim = getattr(ser, "rig", None)
+        if not (isinstance(reply_timeout, (int, float)) and 0 < reply_timeout < float("inf")):
+            raise ValueError(f"reply_timeout = {reply_timeout!r} is out of range; allowed: "
+                             "finite and > 0 (s)")
         self.reply_timeout = float(reply_timeout)
         if log_dir is not False:
             try:   # a folder that cannot be written fails now, before the rig is touched
@@ -125,7 +128,8 @@ class Rig(Stream):
 
     # -- connecting --------------------------------------------------------------------------
     @classmethod
-    def connect(cls, port=None, *, ready_timeout=P.READY_TIMEOUT_S, log_dir=None, **sim_options):
+    def connect(cls, port=None, *, ready_timeout=P.READY_TIMEOUT_S, log_dir=None,
+                reply_timeout=2.0, **sim_options):
         """Connect to the rig; use the result as a context manager.
 
         Parameters
@@ -140,6 +144,9 @@ class Rig(Stream):
             How long to wait for ``READY`` after opening (s); then ``VER`` is tried.
         log_dir : str or Path or False, optional
             Folder of the telemetry logs (default ``data/logs``); False: no logs.
+        reply_timeout : float
+            How long to wait for the reply to a command (s; board s in lockstep). A rig
+            answers within a millisecond; a rig served on a heavily loaded host may need more.
         **sim_options
             For ``"sim"``: ``seed``, ``lockstep`` (default True), ``speedup``, ``faults``,
             ``x0``, ``variant``, ``plant_options``, ``noise_x_m``, ``noise_theta_rad``. For
@@ -161,12 +168,14 @@ class Rig(Stream):
         """
         port = _ports.resolve_port(port)
         if port is None:
-            return cls._autodetect(ready_timeout=ready_timeout, log_dir=log_dir)
+            return cls._autodetect(ready_timeout=ready_timeout, log_dir=log_dir,
+                                   reply_timeout=reply_timeout)
         try:
             ser = _ports.open_port(port, sim_options=sim_options)
         except serial.SerialException as e:
             raise RigNotFound(f"cannot open port {port!r}: {e}") from e
-        return cls(ser, port, ready_timeout=ready_timeout, log_dir=log_dir)
+        return cls(ser, port, ready_timeout=ready_timeout, log_dir=log_dir,
+                   reply_timeout=reply_timeout)
 
     @classmethod
     def _autodetect(cls, **kw):
@@ -179,8 +188,7 @@ class Rig(Stream):
                 tried.append(f"{cand.device}: {e}")
                 continue
             try:
-                return cls(ser, cand.device, ready_timeout=kw["ready_timeout"],
-                           log_dir=kw["log_dir"])
+                return cls(ser, cand.device, **kw)
             except VersionMismatch:
                 raise
             except RigError as e:
