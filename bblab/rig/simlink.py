@@ -290,6 +290,12 @@ class SimServer:
             self._listener.settimeout(0.1)
             self.url = "socket://{}:{}".format(*self._listener.getsockname()[:2])
         self._thread = threading.Thread(target=self._run, name="bblab-simrig", daemon=True)
+        # decide the simulation engine now, before anyone knows the URL (importing numba and
+        # loading its cached kernel take about a second of CPU): else the first command a
+        # client sends would be answered that much late, past its reply timeout
+        from ..simulate import kernel
+
+        kernel.enabled()
 
     def start(self):
         """Start serving; returns self."""
