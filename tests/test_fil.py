@@ -12,6 +12,7 @@ never from the harness under test.
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from pathlib import Path
@@ -428,6 +429,46 @@ def test_serve_prints_the_pty_and_stops(elf):
     msgs = []
     assert fil.serve(elf.parent / "missing.elf", print_fn=msgs.append) == 2
     assert "missing.elf" in msgs[0]
+
+
+def _children(pid):
+    with open(f"/proc/{pid}/task/{pid}/children") as f:
+        return [int(c) for c in f.read().split()]
+
+
+def _gone(pid, within_s=30.0):
+    deadline = time.monotonic() + within_s
+    while time.monotonic() < deadline:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                if f.read().split(")")[-1].split()[0] == "Z":     # a zombie has ended
+                    return True
+        except FileNotFoundError:
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_ending_rig_serve_firmware_ends_its_harness(elf, sig):
+    """A harness left running keeps a core busy: ``kill`` (SIGTERM) ends the server as Ctrl-C
+    does, and even SIGKILL of the server ends the harness (the kernel's parent-death signal)."""
+    import signal
+    import subprocess
+
+    proc = subprocess.Popen([sys.executable, "-m", "bblab", "rig", "serve", "--firmware", str(elf)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().startswith("/dev/")
+        harness = _children(proc.pid)
+        assert len(harness) == 1
+        proc.send_signal(getattr(signal, sig))
+        proc.wait(30)
+        assert _gone(harness[0]), f"the harness {harness[0]} still runs after {sig} of its server"
+    finally:
+        proc.kill()
+        proc.wait(10)
 
 
 def test_cli_rig_serve_firmware(elf):

@@ -99,7 +99,18 @@ def run_ports(args):
     return 0
 
 
+def _stop_on_sigterm(signum, frame):
+    """SIGTERM (``kill``, a test's ``terminate()``, a service manager) ends the server as
+    Ctrl-C does: through its ``finally``, so the simulated board and the harness stop too."""
+    raise KeyboardInterrupt
+
+
 def run_serve(args):
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _stop_on_sigterm)
     if args.firmware:
         from ..rig import fil
 

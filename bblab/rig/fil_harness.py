@@ -19,6 +19,32 @@ from pathlib import Path
 
 from .fil_build import _PIN_MACROS, build_harness
 
+
+def _die_with_parent():
+    """On Linux, a ``preexec_fn`` that has the kernel end the harness when the process that
+    started it dies, however it dies (SIGKILL included): a harness left running would keep a
+    core busy. Only from the main thread (the signal follows the thread that forked, and a
+    worker thread may end before the rig is closed). None elsewhere."""
+    import sys
+    import threading
+
+    if not sys.platform.startswith("linux") or threading.current_thread() is not threading.main_thread():
+        return None
+    import ctypes
+    import signal
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+    except OSError:
+        return None
+    parent = os.getpid()
+
+    def preexec():
+        libc.prctl(1, signal.SIGTERM)         # PR_SET_PDEATHSIG
+        if os.getppid() != parent:            # the parent died before prctl took effect
+            os._exit(1)
+    return preexec
+
 __all__ = [
     "STEP_US",
     "Harness",
@@ -131,7 +157,8 @@ class Harness:
         self._err = tempfile.TemporaryFile()  # noqa: SIM115 - closed in close()
         self._buf = bytearray()
         self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                      stderr=self._err, bufsize=0)
+                                      stderr=self._err, bufsize=0,
+                                      preexec_fn=_die_with_parent())
         head = self._readline().split()
         if len(head) < 2 or head[0] != "FIL":
             raise HarnessError(f"the harness did not start: {' '.join(head)} {self.stderr()}")
