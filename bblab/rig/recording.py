@@ -21,7 +21,7 @@ import numpy as np
 
 from ..simulate.result import SimResult
 from . import protocol as P
-from .errors import RigDisconnected, RigError, RigLogError, RigTimeout
+from .errors import ProtocolError, RigDisconnected, RigError, RigLogError, RigTimeout
 from .liveplot import LivePlot
 from .log import RunLog
 
@@ -119,6 +119,20 @@ class Recording:
         return SimResult.from_arrays(t, states, u, r, measured, self.events, meta)
 
 
+def _pipelined(rig, *lines):
+    """Send ``lines`` in one write, then wait for each reply (as :meth:`Rig.command` does)."""
+    pending = rig._send_lines(lines)
+    for p in pending:
+        if not rig._wait(p.event, rig.reply_timeout):
+            raise rig._error or RigTimeout(f"no reply from {rig.port} to {p.line!r} within "
+                                           f"{rig.reply_timeout:g} {rig._unit}")
+        if p.reply is None:
+            raise rig._error or rig._link_lost()
+        if p.reply.kind == "ERR":
+            raise ProtocolError(f"the rig refused {p.line!r}: {p.reply.text}", p.reply.code,
+                                p.line)
+
+
 def record(rig, *, duration_s, reference, start, settle_s, step, live, stall_s, purpose):
     """Run one recording on ``rig`` and return it when done.
 
@@ -154,8 +168,13 @@ def record(rig, *, duration_s, reference, start, settle_s, step, live, stall_s, 
             rig.command(P.mode_line("CL"))
         rig._run = run
         if step:
-            rig.command("START")
-        rig.command(P.tel_line(1))
+            # one write, so the rig takes both in the same period: the first frame is the
+            # first period of the step, however long this host takes between two commands
+            # (on a rig served in real time, a host paused between START and TEL 1 lost the
+            # start of the step)
+            _pipelined(rig, "START", P.tel_line(1))
+        else:
+            rig.command(P.tel_line(1))
         started, quiet0 = rig._clock(), rig._quiet_reads
         while not run.done.wait(0.05):
             if rig._error is not None:

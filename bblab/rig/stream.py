@@ -115,19 +115,25 @@ class Stream:
         return link_lost(self.port, exc, watchdog_ms=wdg)
 
     def _send(self, line, callback=None):
+        return self._send_lines([line], callback)[0]
+
+    def _send_lines(self, lines, callback=None):
+        """Send ``lines`` in one write (the rig receives them together, in one period);
+        return their pending replies, in order."""
         with self._wlock:
             if self._error is not None:
                 raise self._error
-            p = _Pending(line, callback)
-            self._pending.append(p)
+            ps = [_Pending(line, callback) for line in lines]
+            self._pending.extend(ps)
             try:
-                self._ser.write(line.encode("ascii") + b"\n")
+                self._ser.write(b"".join(line.encode("ascii") + b"\n" for line in lines))
             except LINK_ERRORS as e:
-                self._pending.remove(p)
+                for p in ps:
+                    self._pending.remove(p)
                 self._fail(self._link_lost(e))
                 raise self._error from e
             self._last_sent_us = self._board_us
-        return p
+        return ps
 
     @property
     def _unit(self):
