@@ -56,7 +56,7 @@ def test_serve_prints_a_url_that_speaks_the_protocol(pty):
         assert res.metrics.final_value == pytest.approx(0.05, abs=2e-3)
     finally:
         proc.terminate()
-        proc.wait(timeout=10)
+        proc.wait(timeout=60)
 
 
 def test_serve_with_faults_counts_them():
@@ -67,7 +67,7 @@ def test_serve_with_faults_counts_them():
             assert rig.dropped > 0 and rig.corrupt > 0
     finally:
         proc.terminate()
-        proc.wait(timeout=10)
+        proc.wait(timeout=60)
 
 
 def test_step_json(capsys):

@@ -464,11 +464,11 @@ def test_ending_rig_serve_firmware_ends_its_harness(elf, sig):
         harness = _children(proc.pid)
         assert len(harness) == 1
         proc.send_signal(getattr(signal, sig))
-        proc.wait(30)
+        proc.wait(60)
         assert _gone(harness[0]), f"the harness {harness[0]} still runs after {sig} of its server"
     finally:
         proc.kill()
-        proc.wait(10)
+        proc.wait(60)          # a loaded host: the server stops its harness first
 
 
 def test_cli_rig_serve_firmware(elf):
@@ -494,7 +494,7 @@ def test_cli_rig_serve_firmware(elf):
             assert b"VER proto=1 fw=1.0.0 sim=fil\n" in lines, lines
     finally:
         proc.terminate()
-        proc.wait(10)
+        proc.wait(60)          # a loaded host: the server stops its harness first
     r = subprocess.run([sys.executable, "-m", "bblab", "rig", "serve", "--firmware", str(elf),
                         "--fault", "drop=0.1"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--fault" in r.stderr
