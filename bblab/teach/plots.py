@@ -10,6 +10,8 @@
 * :func:`step_plot`, :func:`control_plot`: a step response with its reference and
   settling band (m), and the control voltage with the motor's limit (V).
 * :func:`fit_plot`: measured vs fitted signals of an identification (notebook 03).
+* :func:`animate`: a simulation or a rig log replayed, the beam tilting and the spool
+  rolling beside x(t) (:mod:`bblab.teach.animation`, re-exported here).
 
 Each function draws into ``ax`` (a new figure when omitted) and returns the axes, so a
 notebook cell can end with ``;`` and store no text but the figure.
@@ -21,9 +23,12 @@ import math
 
 import numpy as np
 
+from .animation import animate
+
 __all__ = [
     "BEAM_HALF_LENGTH_M",
     "PING_POSITION_M",
+    "animate",
     "control_plot",
     "draw_block_diagram",
     "draw_rig",
