@@ -163,7 +163,8 @@ def _frame_times(t, fps, speed, window, max_frames):
         try:
             t0, t1 = (float(w) for w in window)
         except (TypeError, ValueError):
-            raise TypeError(f"window = {window!r} is not a (start, end) pair of times (s)") from None
+            raise TypeError(f"window = {window!r} is not a (start, end) pair of times "
+                            "(s)") from None
         if not (t_first <= t0 < t1 <= t_last):
             raise ValueError(f"window = ({t0:g}, {t1:g}) is out of range; allowed: "
                              f"{t_first:g} ≤ start < end ≤ {t_last:g} (s, the run's times)")
@@ -457,7 +458,8 @@ def animate(result_or_log, *, fps=10, speed=1.0, window=None, params=None, dpi=7
     params : Params or str, optional
         Parameter set whose geometry is drawn (default ``"published"``).
     dpi : int
-        Resolution of the frames, 30 ≤ dpi ≤ 150 (the figure is 9 × 2.8 inches: 648 × 202 pixels at 72).
+        Resolution of the frames, 30 ≤ dpi ≤ 150 (the figure is 9 × 2.8 inches: 648 × 202
+        pixels at 72).
     max_frames : int
         Refuse more frames than this, 2 ≤ max_frames ≤ 1000 (each frame costs about
         11 kB of stored output at 72 dpi).
@@ -500,11 +502,11 @@ def animate(result_or_log, *, fps=10, speed=1.0, window=None, params=None, dpi=7
                     ("r_m", run.reference)):
         bad = np.flatnonzero(~np.isfinite(v))
         if bad.size:
-            raise ValueError(f"result_or_log: {name} = {v[bad[0]]!r} at sample {bad[0]}; "
+            raise ValueError(f"result_or_log: {name} = {float(v[bad[0]])!r} at sample {bad[0]}; "
                              "allowed: finite values")
     if np.any(np.diff(run.time) <= 0):
         k = int(np.flatnonzero(np.diff(run.time) <= 0)[0]) + 1
-        raise ValueError(f"result_or_log: time_s = {run.time[k]!r} at sample {k} does not "
+        raise ValueError(f"result_or_log: time_s = {float(run.time[k])!r} at sample {k} does not "
                          f"increase; allowed: increasing times (s)")
     times = _frame_times(run.time, fps, speed, window, max_frames)
     return BeamAnimation(run, times, fps, speed, params, dpi, title)
