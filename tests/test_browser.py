@@ -9,7 +9,8 @@ system Chromium (``/usr/bin/chromium``, or ``BBLAB_CHROMIUM``). The tests check 
   open would mark the tab dirty, and a student closing it would be asked to save);
 * notebook 07 runs, its tuner's four sliders render, and moving one redraws the plot and the
   metrics; the slider-to-redraw latency is printed and written to ``build/browser-latency.json``;
-* notebook 08 runs its simulated-rig session: the live plot draws and the session finishes,
+* notebook 08 runs its simulated-rig session: the live plot draws, the session finishes and
+  its replay (``bblab.plots.animate``) plays,
   with no error or stderr output in any cell run;
 * the notebooks on disk are untouched afterwards (autosave is off for the test server).
 
@@ -504,6 +505,20 @@ def test_rig_session_runs(page):
         cell.locator(".jp-OutputArea-output img").first.wait_for(state="visible")
         text = cell.locator(".jp-OutputArea").inner_text()
         assert "frames; dropped 0, corrupt 0" in text and "overshoot" in text, text
+        # the session replayed from its log (bblab.plots.animate): the player shows a frame,
+        # and Play moves it on
+        player = _cell_node(page, name, _code_cell(cells, "plots.animate(")).locator(".animation")
+        player.scroll_into_view_if_needed()
+        frame = player.locator("img")
+        frame.wait_for(state="visible")
+        first = frame.get_attribute("src")
+        assert first.startswith("data:image/png;base64,"), first[:40]
+        player.locator('button[title="Play"]').click()
+        page.wait_for_function("([el, old]) => el.getAttribute('src') !== old",
+                               arg=[frame.element_handle(), first], polling=50,
+                               timeout=REDRAW_S * 1000)
+        player.locator('button[title="Pause"]').click()
+        assert int(player.locator("input.anim-slider").input_value()) > 0
         _run(page, name, "notebook:run-cell", close, close + 1, index=close)
         text = _cell_node(page, name, close).locator(".jp-OutputArea").inner_text()
         assert "frames received" in text, text
