@@ -9,32 +9,23 @@ rolling on it at x (spokes show its rotation, rolling without slip: it turns by 
 to the beam), and the reference marker at r on the beam; on the right x(t) and r(t) with a
 cursor at the frame's time.
 
-In a notebook the object shows itself as matplotlib's JavaScript player
-(:meth:`matplotlib.animation.Animation.to_jshtml`, frames embedded as PNG), made
-reproducible for stored outputs:
-
-* the player's element id, a random uuid in matplotlib, is derived from the frames' data
-  (the times, states and settings drawn), so the same run gives the same HTML;
-* the PNGs carry no ``Software`` (matplotlib version) chunk.
-
-The PNG bytes still depend on the renderer and the zlib that wrote them, as every stored
-figure does; ``notebooks/nbval-sanitize.cfg`` has nbval compare the player without them
-(as nbval skips ``image/png``), so the element id, the frame count, the interval and the
-text summary are what it checks.
+In a notebook the object shows itself as matplotlib's JavaScript player, frames embedded
+as PNG, made reproducible for stored outputs by :mod:`bblab.teach.player`: its element id is
+:meth:`BeamAnimation.key`, a digest of the frames' data (the times, states and settings drawn),
+so the same run gives the same HTML.
 """
 
 from __future__ import annotations
 
-import base64
 import hashlib
-import io
 import json
 import math
 import os
-import re
 from pathlib import Path
 
 import numpy as np
+
+from . import player as _player
 
 __all__ = ["FPS_RANGE", "MAX_FRAMES", "BeamAnimation", "animate", "rig_geometry"]
 
@@ -217,8 +208,8 @@ class BeamAnimation:
         self.title = f"{_kind(run.meta)}, to scale" if title is None else str(title)
         self._dims = _dimensions(params)
         self._html = None
-        self._palette = None
         self._build(run)
+        self._frames = _player.PaletteFrames(self.figure, dpi)
 
     def __len__(self):
         return self.time.size
@@ -360,64 +351,23 @@ class BeamAnimation:
         return hashlib.sha256(blob).hexdigest()[:32]
 
     def to_html(self):
-        """The JavaScript player with the frames embedded (PNG), reproducibly.
-
-        matplotlib's :class:`~matplotlib.animation.HTMLWriter` writes it; its random element
-        id is replaced by :meth:`key`, and the frames are :meth:`frame_png`'s.
+        """The JavaScript player with the frames embedded, reproducibly (:mod:`.player`).
 
         Returns
         -------
         str
+            matplotlib's player; its element id is :meth:`key`, its frames
+            :meth:`frame_png`'s.
         """
         if self._html is None:
-            import tempfile
-
-            from matplotlib.animation import HTMLWriter
-
-            owner = self
-
-            class _Writer(HTMLWriter):
-                def grab_frame(self, **savefig_kwargs):   # the frame already drawn, quantized
-                    png = owner._png_of_current()
-                    self._saved_frames.append(base64.encodebytes(png).decode("ascii"))
-
-            writer = _Writer(fps=self.fps, embed_frames=True, default_mode="loop")
-            with tempfile.TemporaryDirectory() as tmp:
-                out = Path(tmp, "animation.html")
-                self.animation.save(str(out), writer=writer, dpi=self.dpi)
-                html = out.read_text(encoding="utf-8")
-            ids = set(re.findall(r'id="_anim_img([0-9a-f]{32})"', html))
-            if len(ids) != 1 or html.count("data:image/png;base64,") != len(self):
-                raise RuntimeError("matplotlib's HTML player changed: cannot find its element "
-                                   "id or its frames")   # pragma: no cover
-            self._html = html.replace(ids.pop(), self.key())
+            self._html = _player.jshtml(self.animation, self.fps, self._frames, self.key())
         return self._html
 
     def _repr_html_(self):
         return self.to_html()
 
-    def _png_of_current(self):
-        """The figure as drawn now: a PNG of at most 48 colours, no matplotlib version chunk.
-
-        The palette is taken once from frame 0, so colours do not flicker between frames; a
-        palette PNG of this line drawing is about a quarter of the full-colour one.
-        """
-        from PIL import Image
-
-        buf = io.BytesIO()
-        self.figure.savefig(buf, format="png", dpi=self.dpi, facecolor="white",
-                            metadata={"Software": None})
-        img = Image.open(io.BytesIO(buf.getvalue())).convert("RGB")
-        if self._palette is None:
-            self._palette = img.quantize(colors=48, method=Image.Quantize.MEDIANCUT,
-                                         dither=Image.Dither.NONE)
-        out = io.BytesIO()
-        img.quantize(palette=self._palette, dither=Image.Dither.NONE).save(out, format="png",
-                                                                           optimize=True)
-        return out.getvalue()
-
     def frame_png(self, i):
-        """Frame ``i`` as the PNG the player shows (bytes).
+        """Frame ``i`` as the PNG the player shows (bytes; the palette is frame 0's).
 
         Parameters
         ----------
@@ -428,16 +378,15 @@ class BeamAnimation:
         -------
         bytes
         """
-        if self._palette is None and i != 0:
+        if self._frames.palette is None and i != 0:
             self.draw_frame(0)
-            self._png_of_current()
+            self._frames.png()
         self.draw_frame(i)
-        return self._png_of_current()
+        return self._frames.png()
 
     def frames(self):
         """The frames embedded in :meth:`to_html`, decoded (list of PNG bytes)."""
-        found = re.findall(r'data:image/png;base64,((?:[A-Za-z0-9+/=]|\\\n)+)"', self.to_html())
-        return [base64.b64decode(f.replace("\\\n", "")) for f in found]
+        return _player.embedded_frames(self.to_html())
 
 
 def animate(result_or_log, *, fps=10, speed=1.0, window=None, params=None, dpi=72,
