@@ -3,7 +3,8 @@
 
 * :mod:`bblab.teach.plots`: drawings with units (the rig, responses, fits, pole maps).
 * :mod:`bblab.teach.animation`: a run or a rig log replayed, the beam tilting and the spool
-  rolling (``bblab.plots.animate``).
+  rolling (``bblab.plots.animate``), stored as :mod:`bblab.teach.player`'s reproducible
+  JavaScript player.
 * :mod:`bblab.teach.tuning`: ipywidgets gain tuning; built on :mod:`bblab.teach.stepspecs`
   (the report's specs, verdicts, spec bands) and :mod:`bblab.teach.robustness`
   (robustness maps, assessing a design under parameter spread).
@@ -21,7 +22,7 @@ from __future__ import annotations
 
 import importlib
 
-__all__ = ["animation", "check", "classical", "plots", "robustness", "score", "stepspecs", "tuning"]
+__all__ = ["animation", "check", "classical", "player", "plots", "robustness", "score", "stepspecs", "tuning"]
 
 
 def __getattr__(name):
