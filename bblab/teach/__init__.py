@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import importlib
 
-__all__ = ["animation", "check", "classical", "player", "plots", "robustness", "score", "stepspecs", "tuning"]
+__all__ = ["animation", "check", "classical", "player", "plots", "robustness", "score",
+           "stepspecs", "tuning"]
 
 
 def __getattr__(name):
