@@ -37,6 +37,7 @@ import numpy as np
 from . import kernel as _kernel
 from .blocks import Blocks, deadzone, pwm_quantize, saturate
 from .plant import _Dynamics, _linear
+from .sensors import TiltSensor
 
 __all__ = [
     "BYTES_PER_SCENARIO",
@@ -373,6 +374,7 @@ def run_loop(
     overrides=None,
     record=True,
     memory_budget=None,
+    disturb=None,
 ):
     """The vectorised sampled-data engine: n scenarios at once.
 
@@ -408,6 +410,11 @@ def run_loop(
     memory_budget : int, float or str, optional
         Refuse a run estimated beyond this many bytes (see :func:`check_memory`); default
         ``$BBLAB_MEMORY_BUDGET`` or 2 GiB.
+    disturb : bblab.simulate.disturb.Schedule, optional
+        Timed disturbances (kicks and pushes on the plant, PING dropout and noise bursts,
+        tilt offset drift) at the sample times k·T; a dropout trips the firmware's ball-lost
+        stop (motor off from that sample on). Runs the numpy engine (the compiled kernel has
+        no disturbance inputs). The deadband goes in ``blocks.deadzone_V``.
 
     Returns
     -------
@@ -415,7 +422,7 @@ def run_loop(
         ``states`` (n, N, 4), ``x`` (n, N), ``control`` (n, N), ``measured`` signals (n, N)
         each (``states``, ``control`` and ``measured`` None or empty without ``record``),
         ``peak_control`` (n,) max |u| (V), ``fell_index`` (n,) sample index of the fall or −1,
-        ``reference`` (n, N). A scenario whose spool left the beam at sample f ends there, as
+        ``reference`` (n, N), ``stop_index`` (n,) sample index of a ball-lost stop or −1. A scenario whose spool left the beam at sample f ends there, as
         a run of its own does: its state from f on and its signals from f − 1 on are held,
         and its voltage is 0.
 
@@ -489,12 +496,17 @@ def run_loop(
     if b.backlash is not None or "backlash_rad" in ov:
         keys.append("theta_motor_rad")
     # the compiled kernel has no load torque (lam, load=True) off the exact linear plant
-    compiled = (dyn.exact or not np.any(dyn.co["lam"])) and _kernel.enabled()
-    run = _run_compiled if compiled else _run_numpy
-    states, xs, us, meas, fell_index, peak = run(
-        dyn, K, Nbar, dz, use_dz, b, T, N, r_all, np.ndim(reference) > 1, rng, observer,
-        record, keys
-    )
+    compiled = ((dyn.exact or not np.any(dyn.co["lam"])) and _kernel.enabled()
+                and disturb is None)
+    stop_index = np.full(n, -1)
+    if compiled:
+        states, xs, us, meas, fell_index, peak = _run_compiled(
+            dyn, K, Nbar, dz, use_dz, b, T, N, r_all, np.ndim(reference) > 1, rng, observer,
+            record, keys)
+    else:
+        states, xs, us, meas, fell_index, peak = _run_numpy(
+            dyn, K, Nbar, dz, use_dz, b, T, N, r_all, np.ndim(reference) > 1, rng, observer,
+            record, keys, disturb, stop_index)
     return {
         "states": states,
         "x": xs,
@@ -503,6 +515,7 @@ def run_loop(
         "fell_index": fell_index,
         "peak_control": peak,
         "reference": r_all,
+        "stop_index": stop_index,
     }
 
 
@@ -593,8 +606,9 @@ _SCENARIO_SAMPLES_PER_CALL = 4_000_000
 
 
 def _run_numpy(dyn, K, Nbar, dz, use_dz, b, T, N, r_all, per_scenario_ref, rng, observer,
-               record, keys):
-    """The loop in numpy: one Python loop over samples, arrays over scenarios."""
+               record, keys, disturb=None, stop_index=None):
+    """The loop in numpy: one Python loop over samples, arrays over scenarios (and the
+    disturbances of :mod:`bblab.simulate.disturb`, sample by sample)."""
     n = dyn.n
     states = np.empty((n, N, 4)) if record else None
     xs = np.empty((n, N))
@@ -613,25 +627,49 @@ def _run_numpy(dyn, K, Nbar, dz, use_dz, b, T, N, r_all, per_scenario_ref, rng, 
         Lg, Cm = observer.L, observer.C
         xbar = None
     sx, sth = b.noise_x_m, b.noise_theta_rad
+    dist = disturb
+    stopped = np.zeros(n, dtype=bool)
+    t_prev = None
     for k in range(N):
+        lost, off_v = False, 0.0
+        if dist is not None:
+            tk = k * T
+            dv = dist.kick(t_prev, tk)
+            t_prev = tk
+            if dv:
+                dyn.v = np.where(dyn.fallen, dyn.v, dyn.v + dv)
+            lost, extra_x = dist.ping(k)
+            off_v = dist.tilt_offset_mv(tk) * 1e-3
         s = dyn.state()
         if record:
             states[:, k] = s
         xs[:, k] = s[:, 0]
         xt = s[:, 0] + (rng.normal(0.0, sx, n) if sx else 0.0)
         tht = s[:, 2] + (rng.normal(0.0, sth, n) if sth else 0.0)
+        if dist is not None:
+            xt = xt + extra_x
         if b.ping is not None:
             echo = b.ping.echo_us(xt)
+            if lost:
+                echo = np.zeros_like(echo)
             ok = b.ping.valid(echo)
             xm = np.where(ok, b.ping.position(echo), xt if held_x is None else held_x)
             held_x = xm
+        elif lost:
+            xm = xt if held_x is None else held_x
         else:
-            xm = xt
+            xm = held_x = xt
         if b.tilt is not None:
-            cnt = b.tilt.counts(tht)
+            cnt = b.tilt.counts(tht, offset_V=off_v)
             thm = b.tilt.angle(cnt)
+        elif off_v:
+            sens = TiltSensor().sensitivity_V_per_g
+            thm = np.arcsin(np.clip(np.sin(tht) + off_v / sens, -1.0, 1.0))
         else:
             thm = tht
+        if lost:   # the firmware's ball-lost stop: motor off from this period on
+            stop_index[~stopped & (fell_index < 0)] = k
+            stopped[:] = True
         if b.velocity == "true":
             fx, fv, ft, fw = xm, s[:, 1], thm, s[:, 3]
         elif b.velocity == "difference":
@@ -662,6 +700,8 @@ def _run_numpy(dyn, K, Nbar, dz, use_dz, b, T, N, r_all, per_scenario_ref, rng, 
         if b.pwm:
             u_ctl = pwm_quantize(u_ctl)
         u_mot = deadzone(u_ctl, dz) if use_dz else u_ctl
+        if stopped.any():
+            u_mot = np.where(stopped, 0.0, u_mot)
         if record:
             us[:, k] = u_mot
         # a scenario's record ends where its spool left the beam (see the end)
@@ -681,6 +721,8 @@ def _run_numpy(dyn, K, Nbar, dz, use_dz, b, T, N, r_all, per_scenario_ref, rng, 
         if b.velocity == "observer":
             xbar = xhat @ Phi.T + np.outer(u_ctl, Gam)
         if k < N - 1:
+            if dist is not None:
+                dyn.push[:] = dist.push(k * T)
             newly = dyn.advance(u_mot, T)
             if newly.any():
                 fell_index[newly] = k + 1

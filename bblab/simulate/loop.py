@@ -61,6 +61,7 @@ def simulate(
     substep_s=1e-3,
     method="auto",
     memory_budget=None,
+    disturb=None,
     **block_options,
 ):
     """Simulate the sampled-data closed loop.
@@ -93,20 +94,29 @@ def simulate(
     memory_budget : int, float or str, optional
         Refuse a run estimated beyond this many bytes, before allocating
         (:func:`bblab.simulate.engine.check_memory`); default ``$BBLAB_MEMORY_BUDGET`` or 2 GiB.
+    disturb : bblab.simulate.disturb.Disturbances or str or dict, optional
+        Disturbances and faults (:mod:`bblab.simulate.disturb`): ``"kick:t=2,dv=0.05"``,
+        a push, PING dropout and noise bursts, tilt drift, a motor deadband; the same spec
+        means the same on the simulated rig and in firmware in the loop. Timed items run the
+        numpy engine (no compiled kernel, about 0.1 s for a few seconds of run). It goes in
+        ``meta["disturb"]``.
     **block_options
         Fields of :class:`bblab.simulate.blocks.Blocks`.
 
     Returns
     -------
     bblab.simulate.result.SimResult
-        Truncated at the sample where the spool left the beam (event ``"off_beam"``).
+        Truncated at the sample where the spool left the beam (event ``"off_beam"``). A
+        dropout trips the ball-lost stop as the firmware does: the event
+        ``(t, "fault", "BALL")`` and the motor off from that sample on.
 
     Raises
     ------
     ValueError
         Bad rate, duration, substep, seed, gains, reference, initial state or block option
         (NaN and infinity are refused everywhere, naming the argument), a run beyond the
-        memory budget, or ``method="exact"`` with non-ideal blocks.
+        memory budget, ``method="exact"`` with non-ideal blocks or timed disturbances, or a
+        disturbance field out of range (naming it).
 
     Examples
     --------
@@ -117,13 +127,21 @@ def simulate(
     (3.4, 0.76)
     >>> simulate(d, rate_hz=10, duration_s=10.0, reference=0.05).fell
     True
+    >>> kicked = simulate(d, reference=0.05, duration_s=3.0, disturb="kick:t=1.5,dv=0.05")
+    >>> round(float(np.max(kicked.x - r.x)) * 1e3, 1)     # the kick's largest excursion, mm
+    4.5
     """
+    from .disturb import as_disturbances
+
+    dist = as_disturbances(disturb)
     K, Nbar = _gains(K, Nbar)
     K = _finite_array("K", K, "V/m, V s/m, V/rad, V s/rad", "4 finite gains").reshape(-1)
     if K.size != 4:
         raise ValueError(f"K = {K.tolist()} is out of range; allowed: 4 finite gains")
     Nbar = float(K[0] if Nbar is None else _finite_array("Nbar", Nbar, "V/m", "a finite number"))
     blocks = _blocks(rate_hz, duration_s, blocks, block_options, substep_s)
+    if dist.deadband_V:
+        blocks = blocks.replace(deadzone_V=blocks.deadzone_V + dist.deadband_V)
     rng = _seed(seed)
     x0 = (
         np.zeros(4)
@@ -145,6 +163,9 @@ def simulate(
         raise ValueError(
             "method='exact' needs ideal blocks (linear plant, no actuator/sensor effects)"
         )
+    if method == "exact" and dist.timed:
+        raise ValueError(f"method='exact' is not allowed with disturb = {str(dist)!r}; "
+                         "allowed: 'auto' or 'loop'")
     meta = {
         "rate_hz": float(rate_hz),
         "K": K.tolist(),
@@ -158,7 +179,10 @@ def simulate(
         k: (v if not hasattr(v, "__dataclass_fields__") else str(v))
         for k, v in meta["blocks"].items()
     }
-    if method == "exact" or (method == "auto" and blocks.ideal):
+    if dist:
+        meta["disturb"] = dist.to_dict()
+    stop = -1
+    if method == "exact" or (method == "auto" and blocks.ideal and not dist.timed):
         res = _exact(K, Nbar, blocks, rate_hz, t, r, x0, params, variant, observer)
         meta["method"] = "exact"
     else:
@@ -176,12 +200,16 @@ def simulate(
             substep_s=substep_s,
             observer=observer,
             memory_budget=memory_budget,
+            disturb=dist.schedule(1.0 / rate_hz) if dist.timed else None,
         )
         meas = {k: v[0] for k, v in out["measured"].items()}
         res = (out["states"][0], out["control"][0], meas, int(out["fell_index"][0]))
+        stop = int(out["stop_index"][0])
         meta["method"] = "loop"
     states, u, meas, fell = res
     events = []
+    if stop >= 0 and (fell < 0 or stop < fell):
+        events.append((float(t[stop]), "fault", "BALL"))
     if fell >= 0:
         events.append((float(t[fell]), "off_beam", f"x = {states[fell, 0]:+.3f} m"))
         sl = slice(0, fell + 1)

@@ -135,6 +135,8 @@ class _Dynamics:
         self.beam_ends = bool(beam_ends)
         self.exact = not (self.nonlinear or self.friction or self.backlash)
         self._zoh = {}
+        #: an extra acceleration of the spool (m/s², per plant): a disturbance's push
+        self.push = np.zeros(self.n)
         self.reset(np.zeros((self.n, 4)))
 
     def reset(self, x0):
@@ -177,11 +179,29 @@ class _Dynamics:
             self._zoh[key] = (E[:, :4, :4], E[:, :4, 4])
         return self._zoh[key]
 
+    def _push_gamma(self, dt):
+        """∫ exp(A·τ) dτ · e_v over a held period: how a push (m/s²) moves the linear state."""
+        key = ("push", round(dt, 15))
+        if key not in self._zoh:
+            a, p, lam = self.co["a"], self.co["p"], self.co["lam"]
+            M = np.zeros((self.n, 5, 5))
+            M[:, 0, 1] = 1.0
+            M[:, 1, 2] = a
+            M[:, 2, 3] = 1.0
+            M[:, 3, 0] = -lam
+            M[:, 3, 3] = -p
+            M[:, 1, 4] = 1.0
+            from ..design.placement import single_threaded
+
+            with single_threaded():
+                self._zoh[key] = scipy.linalg.expm(M * dt)[:, :4, 4]
+        return self._zoh[key]
+
     def _drive(self, x, thb, wb):
         a, c = self.co["a"], self.co["c"]
         if self.nonlinear:
-            return a * np.sin(thb) + c * x * wb * wb
-        return a * thb
+            return a * np.sin(thb) + c * x * wb * wb + self.push
+        return a * thb + self.push
 
     def _rhs(self, x, v, th, om, u, fric, frozen, thb0):
         if self.backlash:
@@ -281,10 +301,10 @@ class _Dynamics:
             thb_j, wb_j = th_j, om_j
         a = self.co["a"]
         if self.nonlinear:
-            S = a * np.sin(thb_j)
+            S = a * np.sin(thb_j) + self.push
             W = self.co["c"] * wb_j * wb_j
         else:
-            S = a * thb_j
+            S = a * thb_j + self.push
             W = None
         x, v = self.x, self.v
         h2, h6, hh2, hh6 = h / 2, h / 6, h * h / 2, h * h / 6
@@ -338,6 +358,8 @@ class _Dynamics:
             Phi, Gam = self._zoh_matrices(dt)
             s = np.column_stack([self.x, self.v, self.th, self.om])
             s = np.einsum("nij,nj->ni", Phi, s) + Gam * u[:, None]
+            if np.any(self.push):
+                s = s + self._push_gamma(dt) * self.push[:, None]
             if self.fallen.any():
                 s[self.fallen, 0] = self.x[self.fallen]
                 s[self.fallen, 1] = 0.0
@@ -430,7 +452,7 @@ class Plant:
         self._dyn.reset(np.zeros(4) if x0 is None else np.asarray(x0, dtype=float).reshape(1, 4))
         self.time = 0.0
 
-    def step(self, u_volts, dt_s):
+    def step(self, u_volts, dt_s, push=0.0):
         """Advance by ``dt_s`` with the motor voltage held at ``u_volts``.
 
         Parameters
@@ -439,6 +461,9 @@ class Plant:
             Motor voltage (V), applied as given (clip it yourself).
         dt_s : float
             Duration (s), > 0.
+        push : float
+            An extra acceleration of the spool over the step (m/s²): a disturbance's
+            constant push (:class:`bblab.simulate.disturb.Push`); 0: none.
 
         Returns
         -------
@@ -454,15 +479,37 @@ class Plant:
             raise ValueError(f"dt_s = {dt_s!r} is out of range; allowed: finite and > 0 (s)")
         if not math.isfinite(u_volts):
             raise ValueError(f"u_volts = {u_volts!r} is out of range; allowed: finite (V)")
+        if not math.isfinite(push):
+            raise ValueError(f"push = {push!r} is out of range; allowed: finite (m/s^2)")
         d = self._dyn
-        if (d.exact or not d.co["lam"][0]) and _kernel.enabled():
+        smooth = d.nonlinear and not (d.friction or d.backlash or d.fallen[0] or d.co["lam"][0])
+        if not push and (d.exact or not d.co["lam"][0]) and _kernel.enabled():
             self._compiled(float(u_volts), float(dt_s))
-        elif d.nonlinear and not (d.friction or d.backlash or d.fallen[0] or d.co["lam"][0]):
-            self._smooth(float(u_volts), float(dt_s))
+        elif smooth:
+            self._smooth(float(u_volts), float(dt_s), float(push))
         else:
-            d.advance(float(u_volts), float(dt_s))
+            d.push[0] = float(push)    # the compiled kernel has no push: numpy for this step
+            try:
+                d.advance(float(u_volts), float(dt_s))
+            finally:
+                d.push[0] = 0.0
         self.time += dt_s
         return self.state
+
+    def kick(self, dv_m_s):
+        """A ball kick: add ``dv_m_s`` (m/s) to the spool's velocity now (not once it fell).
+
+        Examples
+        --------
+        >>> p = Plant()
+        >>> p.kick(0.05); round(float(p.state[1]), 3)
+        0.05
+        """
+        if not math.isfinite(dv_m_s):
+            raise ValueError(f"dv_m_s = {dv_m_s!r} is out of range; allowed: finite (m/s)")
+        d = self._dyn
+        if not d.fallen[0]:
+            d.v[0] += float(dv_m_s)
 
     def _compiled(self, u, dt):
         # one period in the compiled kernel (bblab.simulate.kernel), the same code as run_loop's
@@ -501,7 +548,7 @@ class Plant:
             d.fallen[0] = True
             d.v[0] = 0.0
 
-    def _smooth(self, u, dt):
+    def _smooth(self, u, dt, push=0.0):
         # _Dynamics._split for one plant without friction, backlash or load, in plain floats:
         # a period costs tens of microseconds instead of a millisecond of numpy overhead.
         d = self._dyn
@@ -520,7 +567,7 @@ class Plant:
             return th + om * g1 + bu * (tau - g1) / p, c * w * w
 
         stages = [motor(j * h2) for j in range(2 * m + 1)]
-        S = [a * sin(t) for t, _ in stages]
+        S = [a * sin(t) + push for t, _ in stages]
         W = [w for _, w in stages]
         for i in range(m):
             j0, j1, j2 = 2 * i, 2 * i + 1, 2 * i + 2

@@ -115,19 +115,25 @@ class TiltSensor:
         """
         return self.offset_V + self.sensitivity_V_per_g * np.sin(theta_rad)
 
-    def counts(self, theta_rad):
+    def counts(self, theta_rad, offset_V=0.0):
         """ADC reading at angle ``theta_rad``: clip(round(V/vref·(2^bits − 1)), 0, 2^bits − 1).
 
         Parameters
         ----------
         theta_rad : float or array_like
             Beam angle (rad).
+        offset_V : float or array_like
+            A drift of the sensor's output added to V (V), e.g. a disturbance's
+            :class:`bblab.simulate.disturb.Drift`.
 
         Returns
         -------
         int or numpy.ndarray of int64
         """
-        c = _round_half_up(self.volts(theta_rad) / self.vref_V * self.full_scale)
+        v = self.volts(theta_rad)
+        if np.any(offset_V):
+            v = v + offset_V
+        c = _round_half_up(v / self.vref_V * self.full_scale)
         return _int_out(np.clip(c, 0, self.full_scale))
 
     def angle(self, counts):
