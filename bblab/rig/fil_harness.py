@@ -52,11 +52,22 @@ class HarnessStep:
         PING trigger pulses so far.
     tx : bytes
         Bytes the AVR sent during this step (with ``tap``; else b"").
+    rx : bytes
+        Host bytes that reached the AVR's UART during this step (with ``tap``; else b"").
+    avg_duty : float or None
+        The signed duty (−255 … 255, negative with the direction pin high) averaged over the
+        step's cycles: what the motor gets from a PWM written mid-step.
+    rise : int
+        Cycle at which the last control step began (the timing probe's rising edge; 0: none).
+    unread : int
+        Bytes sent to the pty that its host has not read yet (0 without a pty).
 
     Examples
     --------
     >>> HarnessStep(32, False, 16000, 0, 23, 1).duty
     32
+    >>> HarnessStep(32, True, 16000, 0, 23, 1).volts(12.0)
+    -1.5058823529411764
     """
 
     duty: int
@@ -66,6 +77,18 @@ class HarnessStep:
     tx_bytes: int
     triggers: int
     tx: bytes = b""
+    rx: bytes = b""
+    avg_duty: float | None = None
+    rise: int = 0
+    unread: int = 0
+
+    def volts(self, supply_v):
+        """The motor voltage over the step (V): the averaged duty / 255 · ``supply_v`` (the
+        duty at the step's end when the harness does not average)."""
+        d = self.avg_duty
+        if d is None:
+            d = -self.duty if self.reverse else self.duty
+        return d / 255.0 * supply_v
 
 
 class Harness:
@@ -87,6 +110,9 @@ class Harness:
         Say to the host that the board is simulated (protocol v1.1): append
         `` sim=<sim_tag>`` to every ``READY``/``VER`` line on the pty and in the tapped bytes
         (``--sim-tag``); None: pass the firmware's bytes unchanged.
+    link : str or Path, optional
+        Also make this symlink to the pty (``--link``), removed when the harness exits; no
+        link by default (the pty's own name is in :attr:`pty`).
     timeout_s : float
         Longest wait for an answer (s).
 
@@ -106,7 +132,7 @@ class Harness:
     """
 
     def __init__(self, elf, *, pins=None, pty=True, tap=False, step_symbol=None, sim_tag=None,
-                 timeout_s=10.0):
+                 link=None, timeout_s=10.0):
         elf = Path(elf).expanduser()
         if not elf.is_file():
             raise FileNotFoundError(f"elf = {str(elf)!r} does not exist; build it with "
@@ -125,6 +151,8 @@ class Harness:
             cmd += ["--step-symbol", step_symbol]
         if sim_tag:
             cmd += ["--sim-tag", str(sim_tag)]
+        if link:
+            cmd += ["--link", str(Path(link).expanduser())]
         cmd.append(str(elf))
         self.timeout_s = float(timeout_s)
         self.tap = bool(tap)
@@ -175,8 +203,9 @@ class Harness:
         ----------
         tilt_mv : float
             Tilt-sensor output on the tilt ADC pin (mV, 0 … 5000).
-        echo_us : int
-            Width of the PING echo that answers the next trigger (µs; 0 = no echo).
+        echo_us : float
+            Width of the PING echo that answers the next trigger (µs, to the AVR cycle; 0 = no
+            echo).
         n_us : int
             Simulated time to run (µs, ≥ 1; keep ≤ 1000 for lockstep).
 
@@ -184,17 +213,30 @@ class Harness:
         -------
         HarnessStep
         """
-        self._send(f"S {float(tilt_mv):.1f} {int(echo_us)} {int(n_us)}")
+        self._send(f"S {float(tilt_mv):.1f} {float(echo_us):.4f} {int(n_us)}")
         line = self._readline()
-        tx = b""
+        tx = rx = b""
         if line.startswith("X "):
             tx = bytes.fromhex(line[2:])
             line = self._readline()
+        if line.startswith("I "):
+            rx = bytes.fromhex(line[2:])
+            line = self._readline()
         w = line.split()
-        if w[0] != "P" or len(w) != 7:
+        if w[0] != "P" or len(w) not in (7, 10):
             raise HarnessError(f"unexpected harness answer {line!r}")
         self.cycle = int(w[3])
-        return HarnessStep(int(w[1]), w[2] == "1", int(w[3]), int(w[4]), int(w[5]), int(w[6]), tx)
+        more = (float(w[7]), int(w[8]), int(w[9])) if len(w) == 10 else (None, 0, 0)
+        return HarnessStep(int(w[1]), w[2] == "1", int(w[3]), int(w[4]), int(w[5]), int(w[6]), tx,
+                           rx, *more)
+
+    def unread(self):
+        """Bytes sent to the pty that its host has not read yet (``B``)."""
+        self._send("B")
+        w = self._readline().split()
+        if len(w) != 2 or w[0] != "B":
+            raise HarnessError(f"unexpected harness answer {' '.join(w)!r}")
+        return int(w[1])
 
     def write(self, data):
         """Queue host bytes on the simulated serial wire (they arrive at 115200 baud)."""

@@ -84,10 +84,16 @@ class FilBoard:
     def config(self):
         """The settings of this board as a JSON-ready dict."""
         fr = self.fr
-        return {"kind": "fil", "elf": Path(fr.elf).name, "seed": fr.seed,
-                "x0": None if fr.x0 is None else [float(v) for v in fr.x0],
-                "supply_v": fr.supply_v, "tilt_noise_mv": fr.tilt_noise_mv,
-                "step_us": STEP_US}
+        out = {"kind": "fil", "elf": Path(fr.elf).name, "seed": fr.seed,
+               "x0": None if fr.x0 is None else [float(v) for v in fr.x0],
+               "variant": fr.variant, "noise_x_m": fr.noise_x_m,
+               "noise_theta_rad": fr.noise_theta_rad,
+               "plant_options": {k: str(v) for k, v in fr.plant_options.items()},
+               "supply_v": fr.supply_v, "tilt_noise_mv": fr.tilt_noise_mv,
+               "step_us": STEP_US, "aligned": fr.align}
+        if fr.disturb.spec:
+            out["disturb"] = fr.disturb.config()
+        return out
 
     # -- the board interface --------------------------------------------------------------------
     def _reset_dialogue(self):
@@ -143,11 +149,15 @@ class FilBoard:
         return out
 
     def advance(self):
-        """One control period: ten 1 ms lockstep steps of the AVR and the plant."""
+        """One control period: 10 ms of lockstep steps (of 1 ms, one a little shorter to end
+        just before the next control step) of the AVR and the plant."""
         if not self.powered:
             return
-        for _ in range(PERIOD_US // STEP_US):
-            tx = self.fr.step().tx
+        fr = self.fr
+        f = fr.harness.freq_hz // 1_000_000
+        end = fr.harness.cycle + PERIOD_US * f
+        while (left := (end - fr.harness.cycle) // f) > 0:
+            tx = fr.step(min(STEP_US, left)).tx
             if tx:
                 self.outbox += tx
                 self._heard(tx)

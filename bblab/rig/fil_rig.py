@@ -3,11 +3,21 @@
 
 :class:`FirmwareRig` closes the loop one step of at most 1 ms at a time:
 
-    plant state → tilt mV, PING echo µs ─► harness (AVR runs n µs) ─► PWM duty, DIR ─► volts → plant
+    plant state → tilt mV, PING echo µs ─► harness (AVR runs n µs) ─► PWM averaged over the step, DIR ─► volts → plant
+
+It is the simulated rig's loop (:class:`bblab.rig.simrig.SimRig`) with the real binary in
+place of the Python port: the same plant (:func:`bblab.rig.simrig.rig_plant`), the same
+sensor noise drawn in the same order (one draw per control period), the same
+disturbances (:mod:`bblab.rig.disturbing`). What differs is what the chip does: its PWM acts
+from the cycle the sketch writes it (the harness averages the duty over each step, so a
+duty written 0.84 ms into a period acts from then), its ADC rounds as the datasheet says, it
+times the echo with an interrupt. Steps are aligned to the control period (a step ends just
+before each control step begins), so the sensors are read at the period's start, as on the
+simulated rig.
 
 Either serve it (:meth:`~FirmwareRig.start`, then ``bblab.rig.Rig.connect(fr.port)`` on
-the pty, paced to real time), or script it deterministically (:meth:`~FirmwareRig.command`,
-:meth:`~FirmwareRig.advance`).
+the pty, paced to real time and never ahead of what the host has read), or script it
+deterministically (:meth:`~FirmwareRig.command`, :meth:`~FirmwareRig.advance`).
 """
 
 from __future__ import annotations
@@ -19,24 +29,36 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import simulate as _simulate
+from ..simulate import blocks as _blocks
 from ..simulate import sensors as _sensors
+from .disturbing import RigDisturbance
 from .fil_build import build_firmware, firmware_dir, sketch_pins
 from .fil_harness import STEP_US, Harness, HarnessError
 from .frame import Frame, FrameError
+from .link import PERIOD_US
+from .simrig import NOISE_THETA_RAD, NOISE_X_M, rig_plant
 
 __all__ = [
+    "HOST_AHEAD_BYTES",
     "FirmwareRig",
 ]
+
+#: Served on a pty, the loop waits while the host has this many bytes or more to read
+#: (5 frames, 50 ms of board time): a slow or paused host slows the board, never loses bytes.
+HOST_AHEAD_BYTES = 256
+_ALIGN_US = 100       # a step ends this long before the next control step is due
+_ALIGN_SLACK_US = 80  # ... give or take this much, before the next step is shortened
 
 
 class FirmwareRig:
     """The rig's firmware in simavr, in lockstep with :class:`bblab.simulate.Plant`.
 
-    Every :data:`STEP_US` the plant's state becomes the sensor inputs (tilt-sensor mV from
-    :class:`bblab.simulate.sensors.TiltSensor`, PING echo µs from :class:`bblab.simulate.sensors.Ping`, none
-    once the spool is off the beam), the AVR runs that long, and the motor's PWM duty and
-    direction become the plant's voltage, ±duty/255 · ``supply_v``, held for the next step.
+    Every :data:`STEP_US` (shorter once a period, to end just before the next control step)
+    the plant's state becomes the sensor inputs (tilt-sensor mV from
+    :class:`bblab.simulate.sensors.TiltSensor`, PING echo µs from
+    :class:`bblab.simulate.sensors.Ping`, none once the spool is off the beam), the AVR runs
+    that long, and the PWM it put on the motor pins over those cycles, averaged, becomes the
+    plant's voltage for the same step, ±duty/255 · ``supply_v``.
 
     Parameters
     ----------
@@ -47,15 +69,26 @@ class FirmwareRig:
     x0 : sequence of 4 float, optional
         Initial plant state [x (m), ẋ (m/s), θ (rad), θ̇ (rad/s)]; default at rest at 0.
     plant : bblab.simulate.Plant, optional
-        Default ``Plant(params, variant)``, nonlinear.
-    params, variant
+        Default :func:`bblab.rig.simrig.rig_plant` ``(params, variant, plant_options)``, the
+        simulated rig's plant.
+    params, variant, plant_options
         For the default plant.
     tilt : bblab.simulate.sensors.TiltSensor, optional
     ping : bblab.simulate.sensors.Ping, optional
     supply_v : float
         Motor supply (V): full duty applies this voltage (the report's 12 V).
+    noise_x_m, noise_theta_rad : float
+        Sensor noise standard deviations (m, rad), as the simulated rig's (same defaults,
+        same seeded stream, one draw of each per control period in the same order).
     tilt_noise_mv : float
-        Standard deviation of Gaussian noise on the tilt-sensor output (mV), default 0.
+        More Gaussian noise on the tilt-sensor output (mV), default 0, from its own stream.
+    disturb : bblab.simulate.disturb.Disturbances or str or dict, optional
+        Disturbances and faults, as on the simulated rig (:mod:`bblab.rig.disturbing`).
+    align : bool
+        End a step just before each control step (the timing probe's period), so the sensors
+        are read at the period's start; False: fixed 1 ms steps.
+    link : str or Path, optional
+        Also make this symlink to the pty (removed at close).
     pins : dict, optional
         Harness pin options (default: the reference sketch's ``pins.h``).
     pty : bool
@@ -84,26 +117,35 @@ class FirmwareRig:
     """
 
     def __init__(self, elf=None, *, seed=0, x0=None, plant=None, params=None, variant="published",
-                 tilt=None, ping=None, supply_v=12.0, tilt_noise_mv=0.0, pins=None, pty=True,
-                 record=True, sim_tag="fil"):
+                 plant_options=None, tilt=None, ping=None, supply_v=12.0, tilt_noise_mv=0.0,
+                 noise_x_m=NOISE_X_M, noise_theta_rad=NOISE_THETA_RAD, pins=None, pty=True,
+                 record=True, sim_tag="fil", disturb=None, align=True, link=None):
         if not (math.isfinite(supply_v) and supply_v > 0):
             raise ValueError(f"supply_v = {supply_v!r} is out of range; allowed: finite and > 0 (V)")
-        if not (math.isfinite(tilt_noise_mv) and tilt_noise_mv >= 0):
-            raise ValueError(f"tilt_noise_mv = {tilt_noise_mv!r} is out of range; allowed: finite "
-                             "and >= 0 (mV)")
+        for name, v, unit in (("tilt_noise_mv", tilt_noise_mv, "mV"), ("noise_x_m", noise_x_m, "m"),
+                              ("noise_theta_rad", noise_theta_rad, "rad")):
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} = {v!r} is out of range; allowed: finite and >= 0 ({unit})")
         if elf is None:
             elf = firmware_dir() / "build" / "bblab_rig.elf"
             if not elf.exists():
                 elf = build_firmware()
         self.elf = Path(elf)
-        self.plant = plant if plant is not None else _simulate.Plant(params, variant, nonlinear=True)
+        self.variant = variant
+        if plant is None:
+            plant, self.plant_options = rig_plant(params, variant, plant_options)
+        else:
+            self.plant_options = {"plant": "given"}
+        self.plant = plant
         self.plant.reset(x0)
         self.seed, self.x0 = seed, x0
+        self.noise_x_m, self.noise_theta_rad = float(noise_x_m), float(noise_theta_rad)
+        self.disturb = RigDisturbance(disturb)
+        self.align = bool(align)
         self.tilt = tilt if tilt is not None else _sensors.TiltSensor()
         self.ping = ping if ping is not None else _sensors.Ping()
         self.supply_v = float(supply_v)
         self.tilt_noise_mv = float(tilt_noise_mv)
-        self.rng = np.random.default_rng(seed)
         self.record = bool(record)
         self.echo_override = None     # int µs: replaces the PING echo (fault injection)
         self.tilt_override_mv = None  # float mV: replaces the tilt output
@@ -117,8 +159,12 @@ class FirmwareRig:
         self._thread = None
         self._stop = threading.Event()
         self.lag_s = 0.0
+        self.host_waits = 0           # times the served loop waited for its host to read
+        self.host_wait_s = 0.0        # wall time it waited
         self.harness = Harness(self.elf, pins=sketch_pins() if pins is None else pins, pty=pty,
-                               tap=True, sim_tag=sim_tag)
+                               tap=True, sim_tag=sim_tag, link=link)
+        self._period_cycles = PERIOD_US * self.harness.freq_hz // 1_000_000
+        self._restart_sensors()
         self.error = None
 
     # -- properties -----------------------------------------------------------------------------
@@ -152,7 +198,7 @@ class FirmwareRig:
         with self._lock:
             self.harness.reset()
             self.plant.reset(self.x0)
-            self.rng = np.random.default_rng(self.seed)
+            self._restart_sensors()
             self._u = 0.0
             self._rxbuf.clear()
             self.lines.clear()
@@ -161,37 +207,101 @@ class FirmwareRig:
             self.bad_frames = 0
 
     # -- one step ---------------------------------------------------------------------------------
+    def _restart_sensors(self):
+        """A power-on: the noise streams from the seed, as the simulated rig's, no period yet."""
+        noise_seq, _ = np.random.SeedSequence(self.seed).spawn(2)
+        self._noise = np.random.default_rng(noise_seq)
+        self.rng = np.random.default_rng(self.seed)      # tilt_noise_mv's own stream
+        self._noise_x()                                  # the simulated rig's power-on echo
+        self._draw_period()
+        self._last_rise = 0
+        self._triggers = None
+        self.disturb.reset()
+
+    def _noise_x(self):
+        return self._noise.normal(0.0, self.noise_x_m) if self.noise_x_m else 0.0
+
+    def _draw_period(self):
+        """The next control period's sensor noise, in the simulated rig's order: θ, then x."""
+        nth = self._noise.normal(0.0, self.noise_theta_rad) if self.noise_theta_rad else 0.0
+        self._nth, self._nx = nth, self._noise_x()
+
+    def _board_s(self, cycle=None):
+        return (self.harness.cycle if cycle is None else cycle) / self.harness.freq_hz
+
     def _sensors(self):
         s = self.plant.state
+        now = self._board_s()
         if self.tilt_override_mv is not None:
             mv = float(self.tilt_override_mv)
         else:
-            mv = 1000.0 * float(self.tilt.volts(s[2]))
+            mv = 1000.0 * float(self.tilt.volts(s[2] + self._nth))
+            mv += self.disturb.tilt_offset_mv(now)
             if self.tilt_noise_mv:
                 mv += self.tilt_noise_mv * float(self.rng.standard_normal())
         mv = min(5000.0, max(0.0, mv))
         if self.echo_override is not None:
             echo = int(self.echo_override)
+        elif self.plant.off_beam:
+            echo = 0
         else:
-            echo = 0 if self.plant.off_beam else int(self.ping.echo_us(s[0]))
+            lost, extra = self.disturb.ping(now)
+            # the time itself: the sketch's timer rounds it, as the chip does
+            echo = 0.0 if lost else float(self.ping.echo_time_us(s[0] + self._nx + extra))
         return s, mv, echo
 
+    def _step_us(self, n_us):
+        """``n_us``, or shorter so that the step ends just before the next control step."""
+        if not (self.align and self._last_rise):
+            return n_us
+        f = self.harness.freq_hz // 1_000_000
+        now = self.harness.cycle
+        due = self._last_rise + self._period_cycles
+        while due <= now:                     # a step skipped (a long command, a reset)
+            due += self._period_cycles
+        lo, hi = due - (_ALIGN_US + _ALIGN_SLACK_US) * f, due - 20 * f
+        end = now + n_us * f
+        if lo <= end <= hi or end < lo:
+            return n_us
+        m = ((due - _ALIGN_US * f - now) // f) // 10 * 10
+        return int(m) if m >= 10 else n_us
+
     def step(self, n_us=STEP_US):
-        """One lockstep step of ``n_us`` µs: sensors → AVR → motor → plant.
+        """One lockstep step of at most ``n_us`` µs: sensors → AVR → motor → plant.
 
         Returns
         -------
         HarnessStep
         """
         with self._lock:
+            n_us = self._step_us(n_us)
+            t0 = self._board_s()
             s, mv, echo = self._sensors()
             r = self.harness.step(mv, echo, n_us)
-            self._u = (-1.0 if r.reverse else 1.0) * r.duty / 255.0 * self.supply_v
-            self.plant.step(self._u, n_us * 1e-6)
+            if r.rise:
+                self._last_rise = r.rise
+            if self._triggers is not None and r.triggers != self._triggers:
+                self._draw_period()              # this period's trigger latched: the next one
+            self._triggers = r.triggers
+            if r.rx:
+                self.disturb.host(r.rx)
             if r.tx:
                 self._take_tx(r.tx, r.cycle)
+            u = r.volts(self.supply_v)
+            dz = self.disturb.deadband_V
+            if dz:
+                u = float(_blocks.deadzone(u, dz))
+            self._u = u
+            dv = self.disturb.kick(t0)
+            if dv:
+                self.plant.kick(dv)
+            push = self.disturb.push(t0)
+            if push:
+                self.plant.step(u, n_us * 1e-6, push=push)
+            else:                                # any plant with step(u, dt) will do
+                self.plant.step(u, n_us * 1e-6)
             if self.record:
-                self._hist.append((r.cycle, *s, mv, echo, r.duty, r.reverse, self._u))
+                self._hist.append((r.cycle, *s, mv, echo, r.duty, r.reverse, u))
             return r
 
     def _take_tx(self, data, cycle):
@@ -201,9 +311,13 @@ class FirmwareRig:
             del self._rxbuf[:i + 1]
             if line.startswith(b"T"):
                 try:
-                    self.frames.append((cycle, Frame.decode(line)))
+                    f = Frame.decode(line)
                 except FrameError:
                     self.bad_frames += 1
+                    continue
+                self.frames.append((cycle, f))
+                # the frame of the control step that began at the last probe rise
+                self.disturb.frame(f.flags, self._board_s(self._last_rise or cycle))
             else:
                 self.lines.append((cycle, line.rstrip(b"\r\n")))
 
@@ -217,8 +331,10 @@ class FirmwareRig:
         """
         if self._thread is not None:
             raise RuntimeError("the rig is being served (start()); stop() it before advance()")
-        for _ in range(max(0, round(seconds * 1e6 / STEP_US))):
-            self.step()
+        f = self.harness.freq_hz // 1_000_000
+        end = self.harness.cycle + max(0, round(seconds * 1e6)) * f
+        while (left := (end - self.harness.cycle) // f) > 0:
+            self.step(min(STEP_US, left))
 
     def command(self, line, timeout_s=0.5):
         """Send one command line on the simulated wire and run until its reply (scripted use).
@@ -283,9 +399,12 @@ class FirmwareRig:
         Parameters
         ----------
         speedup : float, optional
-            Simulated seconds per wall-clock second; None = 1 (real time, as the hardware,
-            so a host's timing and the firmware watchdog mean what they mean on the rig);
-            ``math.inf`` = unpaced, as fast as simavr runs.
+            Simulated seconds per wall-clock second at most; None = 1 (real time, as the
+            hardware, so a host's timing and the firmware watchdog mean what they mean on
+            the rig); ``math.inf`` = unpaced, as fast as simavr runs. In either case the board
+            never runs more than :data:`HOST_AHEAD_BYTES` of output ahead of its host: a host
+            that reads slowly, or pauses, slows or stops board time (lockstep), so it loses no
+            byte and the watchdog does not trip for it.
 
         Raises
         ------
@@ -306,7 +425,10 @@ class FirmwareRig:
         t0_sim, t0_wall = self.time_s, time.monotonic()
         try:
             while not self._stop.is_set():
-                self.step()
+                r = self.step()
+                if r.unread >= HOST_AHEAD_BYTES and self._wait_for_host():
+                    t0_sim, t0_wall = self.time_s, time.monotonic()   # board time stood still
+                    continue
                 if math.isfinite(speedup):
                     ahead = (self.time_s - t0_sim) / speedup - (time.monotonic() - t0_wall)
                     if ahead > 0.002:
@@ -314,6 +436,20 @@ class FirmwareRig:
                     self.lag_s = max(self.lag_s, -ahead)
         except Exception as e:   # noqa: BLE001 - reported to the caller by stop()/error
             self.error = e
+
+    def _wait_for_host(self):
+        """Lockstep with the host: board time stands still until it has read what was sent
+        (down to a frame's worth). Returns whether it waited."""
+        t0 = time.monotonic()
+        self.host_waits += 1
+        while not self._stop.is_set():
+            with self._lock:
+                left = self.harness.unread()
+            if left < HOST_AHEAD_BYTES // 4:
+                break
+            time.sleep(0.001)
+        self.host_wait_s += time.monotonic() - t0
+        return True
 
     def stop(self):
         """Stop serving (the harness keeps its state); re-raise an error of the loop."""

@@ -25,16 +25,22 @@ import numpy as np
 from .. import simulate as _simulate
 from ..simulate import blocks as _blocks
 from ..simulate import sensors as _sensors
+from .disturbing import RigDisturbance
 from .firmware import Core
 from .link import PERIOD_S, PERIOD_US
 from .replies import tag_simulated
 
-__all__ = ["NOISE_THETA_RAD", "NOISE_X_M", "Faults", "SimRig"]
+__all__ = ["FIRMWARE_ACTUATION_US", "NOISE_THETA_RAD", "NOISE_X_M", "Faults", "SimRig",
+           "rig_plant"]
 
 NOISE_X_M = 0.2e-3
 """Default PING position noise, standard deviation (m)."""
 NOISE_THETA_RAD = 0.5e-3
 """Default tilt-sensor angle noise, standard deviation (rad), before the ADC."""
+FIRMWARE_ACTUATION_US = 830
+"""When the reference sketch's new PWM reaches the motor pins, after its control step starts
+(µs): 831 µs mean, 11 µs standard deviation, measured in firmware in the loop (the harness
+averages the PWM over each step, so the cycle of the write shows)."""
 _OUTBOX_CAP = 1 << 18      # bytes kept for a host that does not read (a UART would drop them)
 
 
@@ -117,6 +123,40 @@ class Faults:
         return out
 
 
+def rig_plant(params=None, variant="published", plant_options=None):
+    """The plant every simulated rig runs: :class:`bblab.simulate.Plant`, nonlinear.
+
+    The simulated rig and firmware in the loop both build their plant here, so that the same
+    options give the same plant. The published variant leaves the x·θ̇² term out unless
+    asked (its θ is the motor-shaft angle, so the term would be 187.68² too large; as
+    :mod:`bblab.simulate.fit` does). Firmware in the loop used to keep it: that made its
+    5 cm step overshoot 18–22 % where the simulated rig's overshot 3 %.
+
+    Parameters
+    ----------
+    params, variant
+        Plant parameters and model variant.
+    plant_options : dict, optional
+        Keyword arguments of :class:`bblab.simulate.Plant` (``nonlinear``, ``friction``,
+        ``backlash``, ``load``, ``substep_s``, ``centripetal``).
+
+    Returns
+    -------
+    (bblab.simulate.Plant, dict)
+        The plant and the options it was made with (``centripetal`` filled in).
+
+    Examples
+    --------
+    >>> plant, opts = rig_plant()
+    >>> opts, plant.coefficients["c"]
+    ({'centripetal': False}, 0.0)
+    """
+    opts = dict(plant_options or {})
+    if variant == "published":
+        opts.setdefault("centripetal", False)
+    return _simulate.Plant(params, variant, **opts), opts
+
+
 class SimRig:
     """The firmware port, the plant and the sensors, advanced one control period at a time.
 
@@ -144,6 +184,16 @@ class SimRig:
         Motor supply (V): the motor sees ±duty/255 of it, the PWM the firmware drives.
     tilt, ping : bblab.simulate.sensors.TiltSensor, bblab.simulate.sensors.Ping, optional
         The sensors (default: the report's, 2.4 V level, PING 0.5 m from the centre).
+    actuation_us : int
+        How long after the period starts the motor gets the new PWM (µs): the firmware's
+        computation. 0 (the default) applies it at once; the reference sketch takes about
+        830 µs (:data:`FIRMWARE_ACTUATION_US`, measured in firmware in the loop), which is
+        what makes the two agree to the quantization (:mod:`bblab.rig.fidelity`).
+    disturb : bblab.simulate.disturb.Disturbances or str or dict, optional
+        Disturbances and faults (``"kick:t=2,dv=0.05;deadband:V=0.8"``,
+        :mod:`bblab.simulate.disturb`), on the run clock of :mod:`bblab.rig.disturbing`
+        (t = 0 at the first ``ARMED`` frame after ``START``); the same spec does the same in
+        ``simulate()`` and in firmware in the loop. Logged in :meth:`config`.
 
     Examples
     --------
@@ -162,7 +212,7 @@ class SimRig:
 
     def __init__(self, params=None, variant="published", *, x0=None, seed=0, noise_x_m=NOISE_X_M,
                  noise_theta_rad=NOISE_THETA_RAD, faults=None, plant_options=None, tilt=None,
-                 ping=None, deadzone_V=0.0, supply_V=12.0):
+                 ping=None, deadzone_V=0.0, supply_V=12.0, actuation_us=0, disturb=None):
         for name, v in (("noise_x_m", noise_x_m), ("noise_theta_rad", noise_theta_rad)):
             if not (v >= 0 and math.isfinite(v)):
                 raise ValueError(f"{name} = {v!r} is out of range; allowed: finite and >= 0")
@@ -170,16 +220,19 @@ class SimRig:
         self.seed = int(seed)
         self.noise_x_m, self.noise_theta_rad = float(noise_x_m), float(noise_theta_rad)
         self.x0 = np.zeros(4) if x0 is None else np.asarray(x0, dtype=float).reshape(4)
-        self.plant_options = dict(plant_options or {})
-        if variant == "published":
-            self.plant_options.setdefault("centripetal", False)
+        self.plant, self.plant_options = rig_plant(params, variant, plant_options)
+        self.disturb = RigDisturbance(disturb)
         if not (deadzone_V >= 0 and math.isfinite(deadzone_V)):
             raise ValueError(f"deadzone_V = {deadzone_V!r} is out of range; allowed: finite and >= 0 (V)")
         if not (supply_V > 0 and math.isfinite(supply_V)):
             raise ValueError(f"supply_V = {supply_V!r} is out of range; allowed: finite and > 0 (V)")
         self.deadzone_V, self.supply_V = float(deadzone_V), float(supply_V)
+        if not (isinstance(actuation_us, (int, np.integer)) and 0 <= actuation_us < PERIOD_US):
+            raise ValueError(f"actuation_us = {actuation_us!r} is out of range; allowed: an "
+                             f"integer 0 … {PERIOD_US - 1} (µs)")
+        self.actuation_us = int(actuation_us)
+        self._u = 0.0
         self.params, self.variant = params, variant
-        self.plant = _simulate.Plant(params, variant, **self.plant_options)
         self.tilt = tilt or _sensors.TiltSensor()
         self.ping = ping or _sensors.Ping()
         self.core = Core()
@@ -192,13 +245,18 @@ class SimRig:
         self.frames_out = 0
 
     def config(self):
-        """The settings of this simulated rig as a JSON-ready dict."""
-        return {"seed": self.seed, "variant": self.variant, "x0": self.x0.tolist(),
-                "noise_x_m": self.noise_x_m, "noise_theta_rad": self.noise_theta_rad,
-                "deadzone_V": self.deadzone_V, "supply_V": self.supply_V,
-                "faults": self.faults.to_dict(),
-                "plant_options": {k: str(v) for k, v in self.plant_options.items()},
-                "params": getattr(self.params, "name", self.params) or "published"}
+        """The settings of this simulated rig as a JSON-ready dict (``disturb`` only with a
+        spec, so the metadata of runs without one reads as before)."""
+        out = {"seed": self.seed, "variant": self.variant, "x0": self.x0.tolist(),
+               "noise_x_m": self.noise_x_m, "noise_theta_rad": self.noise_theta_rad,
+               "deadzone_V": self.deadzone_V, "supply_V": self.supply_V,
+               "faults": self.faults.to_dict(),
+               **({"actuation_us": self.actuation_us} if self.actuation_us else {}),
+               "plant_options": {k: str(v) for k, v in self.plant_options.items()},
+               "params": getattr(self.params, "name", self.params) or "published"}
+        if self.disturb.spec:
+            out["disturb"] = self.disturb.config()
+        return out
 
     # -- power and bytes ---------------------------------------------------------------------
     def power_on(self):
@@ -215,6 +273,8 @@ class SimRig:
         self.frames_out = 0
         self.disconnected = False
         self.powered = True
+        self._u = 0.0
+        self.disturb.reset()
         ready = tag_simulated(self.core.reset(), self.sim_kind)
         self._echo = self._measure_echo(self.plant.state)   # the PING has been pinging since reset
         self._emit(ready)
@@ -238,6 +298,7 @@ class SimRig:
     def receive(self, data):
         """Host → rig bytes, handled at the current board time; replies go to :attr:`outbox`."""
         if self.powered and not self.disconnected:
+            self.disturb.host(data)
             self._emit(tag_simulated(self.core.receive(data, self.now_us), self.sim_kind))
 
     # -- sensors -----------------------------------------------------------------------------
@@ -245,13 +306,17 @@ class SimRig:
         if self.plant.off_beam:
             return 0
         x = float(state[0]) + (self._noise.normal(0.0, self.noise_x_m) if self.noise_x_m else 0.0)
-        echo = int(self.ping.echo_us(x))
+        lost, extra = self.disturb.ping(self.now_us * 1e-6)
+        if lost:
+            return 0
+        echo = int(self.ping.echo_us(x + extra))
         return echo if echo < PERIOD_US else 0     # an echo longer than a period is missed
 
     def _measure_adc(self, state):
         th = float(state[2]) + (self._noise.normal(0.0, self.noise_theta_rad)
                                 if self.noise_theta_rad else 0.0)
-        return int(self.tilt.counts(th))
+        return int(self.tilt.counts(th, offset_V=self.disturb.tilt_offset_mv(self.now_us * 1e-6)
+                                    * 1e-3))
 
     # -- one control period ------------------------------------------------------------------
     @property
@@ -283,11 +348,12 @@ class SimRig:
         t0 = time.perf_counter()
         state = self.plant.state
         adc = self._measure_adc(state)
-        echo, self._echo = self._echo, self._measure_echo(state)   # used one period late
+        echo = self._echo
         core = self.core
         if core.due(self.now_us):
             out = core.step(self.now_us, adc, echo)
             if out.frame is not None:
+                self.disturb.frame(out.flags, self.now_us * 1e-6)   # t = 0 of a run?
                 core.frame_sent()
                 frame = out.frame
                 if fd.drop and self._fault.random() < fd.drop:
@@ -307,13 +373,25 @@ class SimRig:
                         self.disconnected = True    # after this frame: the host gets it
             # the motor sees the PWM: ±duty/255 of the supply, less its deadzone
             u = (-1.0 if out.reverse else 1.0) * out.duty * self.supply_V / 255.0
-            if self.deadzone_V:
-                u = float(_blocks.deadzone(u, self.deadzone_V))
+            dz = self.deadzone_V + self.disturb.deadband_V
+            if dz:
+                u = float(_blocks.deadzone(u, dz))
             if step_us is None:
                 step_us = min(PERIOD_US - 1, int((time.perf_counter() - t0) * 1e6))
             core.step_done(step_us)
         else:  # pragma: no cover - the sim calls exactly on schedule
             u = 0.0
-        self.plant.step(u, PERIOD_S)
+        self._echo = self._measure_echo(state)      # this period's echo, used at the next
+        now_s = self.now_us * 1e-6
+        dv = self.disturb.kick(now_s)               # ẋ only: what the sensors read just now
+        if dv:                                      # is the same before or after it
+            self.plant.kick(dv)
+        push = self.disturb.push(now_s)
+        if self.actuation_us:     # the old PWM until the firmware has computed the new one
+            self.plant.step(self._u, self.actuation_us * 1e-6, push=push)
+            self.plant.step(u, (PERIOD_US - self.actuation_us) * 1e-6, push=push)
+        else:
+            self.plant.step(u, PERIOD_S, push=push)
+        self._u = u
         self.now_us += PERIOD_US
         self.steps += 1

@@ -231,6 +231,22 @@ class Ping:
         ok = (d >= self.min_range_m) & (d <= self.max_range_m)
         return _int_out(np.where(ok, us, 0))
 
+    def echo_time_us(self, x_m):
+        """The round-trip time itself (µs, not rounded) for position ``x_m``; 0 means no echo.
+
+        What the PING puts on its line; the firmware's timer rounds it (firmware in the loop
+        hands this to the simulated chip).
+
+        Examples
+        --------
+        >>> round(Ping().echo_time_us(0.0), 3)
+        2903.398
+        """
+        d = np.asarray(x_m, dtype=float) + self.ping_to_center_m
+        us = 2.0 * d / self.speed_of_sound_m_s * 1e6
+        ok = (d >= self.min_range_m) & (d <= self.max_range_m)
+        return _float_out(np.where(ok, us, 0.0))
+
     def position(self, echo_us):
         """Spool position (m) from an echo time: c·echo·1e-6/2 − d0.
 

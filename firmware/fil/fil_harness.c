@@ -10,10 +10,12 @@
  * there, byte for byte as to a real Uno. The plant talks to the harness on stdin/stdout in
  * short text lines (firmware/fil/README.md has the full reference):
  *
- *   S <tilt_mV> <echo_us> <n_us>  set the sensor inputs, advance the AVR n_us µs
- *                                 -> P <duty> <dir> <cycle> <rx> <tx> <trig>
+ *   S <tilt_mV> <echo_us> <n_us>  set the sensor inputs (the echo to the cycle: µs with a
+ *                                 fraction, as a real echo has), advance the AVR n_us µs
+ *                                 -> P <duty> <dir> <cycle> <rx> <tx> <trig> <avg> <rise> <unread>
  *   W <hex>                       queue host bytes on the simulated wire   -> OK
  *   Q                             counters and timing measurements        -> Q k=v ...
+ *   B                             bytes the host has not read yet          -> B <n>
  *   Z                             zero the timing measurements             -> OK
  *   X                             exit                                     -> BYE
  *
@@ -29,6 +31,14 @@
  * v1.1, firmware/PROTOCOL.md): it appends " sim=KIND" to every READY and VER line the
  * sketch sends, on the host-facing stream (the pty and the --tap bytes); the firmware itself
  * is unchanged and says nothing of it.
+ *
+ * The motor voltage is the PWM averaged over the step: <avg> is the signed duty (-255..255)
+ * weighted by the cycles each value was on the pins, so a duty the sketch writes mid-step
+ * acts from that cycle on, not from the step's start or end.
+ *
+ * The pty is wired here, not with uart_pty_connect(), which would also point the fixed
+ * /tmp/simavr-uart0 link at it: one name for every run on the machine. --link PATH makes a
+ * link of the run's own, removed at exit.
  *
  * Determinism: nothing in the AVR depends on the wall clock. Host bytes, from the pty or
  * from W, enter a queue and go onto the simulated wire one byte per 10 bit times (the
@@ -46,6 +56,8 @@
 #include <string.h>
 #include <fcntl.h>
 #include <sys/inotify.h>
+#include <sys/ioctl.h>
+#include <sys/stat.h>
 #include <termios.h>
 #include <unistd.h>
 
@@ -98,6 +110,7 @@ static struct {
 	int profile;            /* histogram of cycles per instruction address inside the probe */
 	int no_reset_on_open;   /* do not reset the AVR when a host opens the pty */
 	const char *sim_tag;    /* append " sim=<tag>" to READY/VER lines for the host (NULL) */
+	const char *link;       /* make this symlink to the pty (NULL: none), removed at exit */
 } cfg = {
 	.mcu = "atmega328p", .freq = 16000000, .tilt_ch = BBLAB_TILT_ADC, .ping_pin = BBLAB_PIN_PING,
 	.pwm_pin = BBLAB_PIN_PWM, .dir_pin = BBLAB_PIN_DIR, .brake_pin = BBLAB_PIN_BRAKE,
@@ -169,6 +182,17 @@ static pin_t ping, pwm_p, dir_p, brake_p;
 static const pwm_t *pwm_timer;   /* NULL: the PWM pin is driven as a digital pin */
 
 static int port_bit(const pin_t *p) { return (avr->data[p->r_port] >> p->bit) & 1; }
+static int read_duty(void);
+
+/* The PWM as the motor sees it, averaged over each S step: the signed duty (DIR high:
+ * negative) integrated over the cycles it was on the pins. */
+static struct {
+	int now;                 /* signed duty on the pins since .since */
+	avr_cycle_count_t since, start;
+	int64_t acc;             /* duty x cycles since .start */
+} pwm_avg;
+
+static int signed_duty(void);
 
 static int read_duty(void)
 {
@@ -223,14 +247,12 @@ static avr_cycle_count_t byte_cycles;
 static uint64_t rx_bytes, tx_bytes;
 static avr_cycle_count_t last_rx_cycle;
 
-/* Called by uart_pty (on its thread, or on ours from its xon hook) for each byte the host
- * wrote to the pty. Only queue it: the AVR is not thread-safe. */
-static void pty_byte_hook(struct avr_irq_t *irq, uint32_t value, void *param)
-{
-	(void)irq;
-	(void)param;
-	rxq_push((uint8_t)value);
-}
+/* --tap: the host bytes that reached the UART during this step ("I <hex>") */
+#define RXTAP_MAX 4096
+static uint8_t rxtap_buf[RXTAP_MAX];
+static size_t rxtap_len;
+
+static void pty_pull(void);
 
 static void uart_xon_hook(struct avr_irq_t *irq, uint32_t value, void *param)
 {
@@ -255,10 +277,13 @@ static avr_cycle_count_t wire_timer(struct avr_t *a, avr_cycle_count_t when, voi
 	(void)param;
 	int rxen = (a->data[0xC1] >> 4) & 1;   /* UCSR0B.RXEN0 */
 	uint8_t b;
+	pty_pull();
 	if (rxen && uart_xon && rxq_pop(&b)) {
 		avr_raise_irq(uart_in, b);
 		rx_bytes++;
 		last_rx_cycle = cycle_base + a->cycle;
+		if (cfg.tap && rxtap_len < RXTAP_MAX)
+			rxtap_buf[rxtap_len++] = b;
 	}
 	return when + byte_cycles;
 }
@@ -303,11 +328,11 @@ static void uart_out_hook(struct avr_irq_t *irq, uint32_t value, void *param);
 /* ---- the PING))) -------------------------------------------------------------------- */
 
 static struct {
-	uint32_t echo_us;       /* width of the next echo, µs (0: none) */
+	double echo_us;         /* width of the next echo, µs (0: none) */
 	int driving;            /* the harness is raising the pin (ignore our own edges) */
 	int trig_high;          /* the sketch drives the trigger high */
 	int busy;               /* an echo is scheduled or in progress */
-	uint32_t cur_echo_us;
+	double cur_echo_us;
 	avr_cycle_count_t trig_cycle;
 	int awaiting_frame;
 	uint64_t triggers, echoes, ignored;
@@ -335,13 +360,15 @@ static avr_cycle_count_t echo_start(struct avr_t *a, avr_cycle_count_t when, voi
 {
 	(void)when;
 	(void)param;
-	if (pg.cur_echo_us == 0) {      /* nothing in range: no pulse at all */
+	if (!(pg.cur_echo_us > 0)) {    /* nothing in range: no pulse at all */
 		pg.busy = 0;
 		return 0;
 	}
 	ping_drive(1);
 	pg.echoes++;
-	avr_cycle_timer_register_usec(a, pg.cur_echo_us, echo_end, NULL);
+	/* to the cycle: the sketch's timer, not the harness, rounds the width */
+	avr_cycle_count_t w = (avr_cycle_count_t)(pg.cur_echo_us * (cfg.freq / 1e6) + 0.5);
+	avr_cycle_timer_register(a, w ? w : 1, echo_end, NULL);
 	return 0;
 }
 
@@ -413,6 +440,31 @@ static uint8_t hostq[HOSTQ_SIZE];
 static uint32_t hostq_head, hostq_count;
 static uint64_t hostq_lost;
 
+/* What the host has not read yet: the backlog, uart_pty's FIFO and the pty's kernel buffer
+ * (the slave's input queue, counted on our own handle of it). */
+static int slave_fd = -1;        /* our own handle on the slave, to flush what it holds */
+static uint32_t host_unread(void)
+{
+	if (cfg.no_pty)
+		return 0;
+	uint32_t n = hostq_count + (uint32_t)uart_pty_fifo_get_read_size(&pty.pty.in);
+	int k = 0;
+	if (slave_fd >= 0 && ioctl(slave_fd, FIONREAD, &k) == 0 && k > 0)
+		n += (uint32_t)k;
+	return n;
+}
+
+/* Host bytes uart_pty's thread read from the pty wait in its FIFO (it would hand them on
+ * only from the xon hook that uart_pty_connect registers); move them to our queue, on the
+ * simulation thread, the FIFO's one reader. */
+static void pty_pull(void)
+{
+	if (cfg.no_pty)
+		return;
+	while (!uart_pty_fifo_isempty(&pty.pty.out))
+		rxq_push(uart_pty_fifo_read(&pty.pty.out));
+}
+
 static void host_drain(void)
 {
 	while (hostq_count && !uart_pty_fifo_isfull(&pty.pty.in)) {
@@ -477,12 +529,30 @@ static void uart_out_hook(struct avr_irq_t *irq, uint32_t value, void *param)
 
 static void internal_reset(avr_cycle_count_t before);
 
+static int signed_duty(void)
+{
+	int d = read_duty();
+	return port_bit(&dir_p) ? -d : d;
+}
+
+static void pwm_track(void)
+{
+	int d = signed_duty();
+	if (d != pwm_avg.now) {
+		avr_cycle_count_t t = NOW();
+		pwm_avg.acc += (int64_t)pwm_avg.now * (int64_t)(t - pwm_avg.since);
+		pwm_avg.since = t;
+		pwm_avg.now = d;
+	}
+}
+
 static void run_until(avr_cycle_count_t target)
 {
 	while (NOW() < target) {
 		avr_flashaddr_t pc = avr->pc;
 		avr_cycle_count_t before = avr->cycle;
 		int state = avr_run(avr);
+		pwm_track();
 		if (avr->pc == 0 && pc != 0) {          /* the AVR reset itself */
 			internal_reset(cycle_base + before);
 			continue;
@@ -610,7 +680,6 @@ static void internal_reset(avr_cycle_count_t before)
  * a USB serial port with nobody listening drops it), so a host never reads a stale READY;
  * when the first host opens it, the AVR is reset, as the Uno's DTR auto-reset does. */
 static int open_watch = -1;
-static int slave_fd = -1;        /* our own handle on the slave, to flush what it holds */
 static int hosts;                /* hosts that have the pty open */
 static avr_irq_t *uart_out_irq;
 
@@ -723,12 +792,17 @@ static void setup(void)
 		uart_pty_init(avr, &pty);
 		if (!pty.port[0].s)
 			die("uart_pty could not open a pty");
-		uart_pty_connect(&pty, '0');
-		/* uart_pty_connect wired the pty straight into the UART, to be raised from its
-		 * thread; route those bytes through the queue and the paced wire instead. */
-		avr_unconnect_irq(pty.irq + IRQ_UART_PTY_BYTE_OUT, uart_in);
-		avr_irq_register_notify(pty.irq + IRQ_UART_PTY_BYTE_OUT, pty_byte_hook, NULL);
+		/* no uart_pty_connect(): host bytes wait in uart_pty's FIFO until pty_pull() moves
+		 * them to the queue and the paced wire (its xon stays 0, so it raises none itself);
+		 * the AVR's bytes reach the pty when a host has it open (host_attach). */
 		const char *name = pty.port[0].slavename;
+		if (cfg.link) {
+			struct stat st;
+			if (lstat(cfg.link, &st) == 0 && S_ISLNK(st.st_mode))
+				unlink(cfg.link);
+			if (symlink(name, cfg.link) != 0)
+				die("cannot make the link %s to %s: %s", cfg.link, name, strerror(errno));
+		}
 		slave_fd = open(name, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
 		open_watch = inotify_init1(IN_NONBLOCK | IN_CLOEXEC);
 		if (slave_fd < 0 || open_watch < 0 ||
@@ -738,13 +812,13 @@ static void setup(void)
 			if (open_watch >= 0)
 				close(open_watch);
 			open_watch = -1;
-		} else {
-			uart_out_irq = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT);
-			avr_unconnect_irq(uart_out_irq, pty.irq + IRQ_UART_PTY_BYTE_IN);   /* no host yet */
 		}
-		if (cfg.sim_tag) {   /* the pty gets its bytes from host_tagged() */
-			avr_unconnect_irq(uart_out, pty.irq + IRQ_UART_PTY_BYTE_IN);
-			pty_attached = open_watch < 0;   /* without inotify: always, as uart_pty does */
+		uart_out_irq = uart_out;
+		if (open_watch < 0) {   /* without inotify: always attached, as uart_pty does */
+			if (cfg.sim_tag)
+				pty_attached = 1;   /* the pty gets its bytes from host_tagged() */
+			else
+				avr_connect_irq(uart_out, pty.irq + IRQ_UART_PTY_BYTE_IN);
 		}
 	}
 }
@@ -753,13 +827,22 @@ static void setup(void)
 
 static void reply_tap(void)
 {
-	if (!cfg.tap || !tap_len)
+	if (!cfg.tap)
 		return;
-	fputs("X ", out);
-	for (size_t i = 0; i < tap_len; i++)
-		fprintf(out, "%02X", tap_buf[i]);
-	fputc('\n', out);
-	tap_len = 0;
+	if (tap_len) {
+		fputs("X ", out);
+		for (size_t i = 0; i < tap_len; i++)
+			fprintf(out, "%02X", tap_buf[i]);
+		fputc('\n', out);
+		tap_len = 0;
+	}
+	if (rxtap_len) {
+		fputs("I ", out);
+		for (size_t i = 0; i < rxtap_len; i++)
+			fprintf(out, "%02X", rxtap_buf[i]);
+		fputc('\n', out);
+		rxtap_len = 0;
+	}
 }
 
 static int hexval(int c)
@@ -784,27 +867,35 @@ static uint32_t adc_input_mv(double mv)
 
 static void cmd_step(const char *args)
 {
-	double mv;
-	long echo, n_us;
+	double mv, echo;
+	long n_us;
 	char extra;
-	if (sscanf(args, "%lf %ld %ld %c", &mv, &echo, &n_us, &extra) != 3 || !(mv >= 0 && mv <= 5500) ||
-	    echo < 0 || echo > 65535 || n_us < 1 || n_us > 1000000) {
+	if (sscanf(args, "%lf %lf %ld %c", &mv, &echo, &n_us, &extra) != 3 || !(mv >= 0 && mv <= 5500) ||
+	    !(echo >= 0 && echo <= 65535) || n_us < 1 || n_us > 1000000) {
 		fprintf(out, "ERR S wants <tilt_mV 0..5500> <echo_us 0..65535> <n_us 1..1000000>\n");
 		return;
 	}
 	avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + cfg.tilt_ch),
 	              adc_input_mv(mv));
-	pg.echo_us = (uint32_t)echo;
+	pg.echo_us = echo;
 	check_host_open();
 	/* the ideal timeline: an instruction that overshoots one step is not added to the next */
 	sim_target += (avr_cycle_count_t)n_us * (cfg.freq / 1000000u);
+	pwm_avg.start = pwm_avg.since = NOW();
+	pwm_avg.now = signed_duty();
+	pwm_avg.acc = 0;
 	run_until(sim_target);
+	avr_cycle_count_t t_end = NOW();
+	pwm_avg.acc += (int64_t)pwm_avg.now * (int64_t)(t_end - pwm_avg.since);
+	double avg = t_end > pwm_avg.start ? (double)pwm_avg.acc / (double)(t_end - pwm_avg.start)
+	                                   : (double)pwm_avg.now;
 	if (cfg.sim_tag && pty_attached)
 		host_drain();
 	reply_tap();
-	fprintf(out, "P %d %d %llu %llu %llu %llu\n", read_duty(), port_bit(&dir_p),
-	        (unsigned long long)NOW(), (unsigned long long)rx_bytes,
-	        (unsigned long long)tx_bytes, (unsigned long long)pg.triggers);
+	fprintf(out, "P %d %d %llu %llu %llu %llu %.4f %llu %u\n", read_duty(), port_bit(&dir_p),
+	        (unsigned long long)t_end, (unsigned long long)rx_bytes,
+	        (unsigned long long)tx_bytes, (unsigned long long)pg.triggers, avg,
+	        (unsigned long long)probe.rise, host_unread());
 }
 
 static void cmd_write(const char *args)
@@ -900,7 +991,7 @@ static void usage(void)
 	fprintf(stderr,
 	        "usage: fil_harness [--tilt CH] [--ping PIN] [--pwm PIN] [--dir PIN] [--brake PIN] [--probe PIN]\n"
 	        "                   [--holdoff US] [--baud B] [--step-symbol NAME] [--tap] [--no-pty] [--profile]\n"
-	        "                   [--no-reset-on-open] [--sim-tag KIND]\n"
+	        "                   [--no-reset-on-open] [--sim-tag KIND] [--link PATH]\n"
 	        "                   [--freq HZ] [--mcu NAME] firmware.elf\n"
 	        "Pins are Arduino Uno numbers (A0..A5 = 14..19), -1 = none; CH is the analog channel (A2 = 2).\n"
 	        "Defaults: firmware/bblab_rig/pins.h.\n"
@@ -928,7 +1019,7 @@ int main(int argc, char **argv)
 		{"tap", no_argument, 0, 'x'},          {"no-pty", no_argument, 0, 'n'},
 		{"profile", no_argument, 0, 'R'},      {"no-reset-on-open", no_argument, 0, 'N'},
 		{"freq", required_argument, 0, 'f'},   {"mcu", required_argument, 0, 'm'},
-		{"sim-tag", required_argument, 0, 'S'},
+		{"sim-tag", required_argument, 0, 'S'},   {"link", required_argument, 0, 'L'},
 		{"help", no_argument, 0, 'h'},         {0, 0, 0, 0},
 	};
 	int c;
@@ -954,6 +1045,7 @@ int main(int argc, char **argv)
 			if (!*optarg || strlen(optarg) > 8 || strspn(optarg, "abcdefghijklmnopqrstuvwxyz0123456789") != strlen(optarg))
 				die("--sim-tag = %s is not allowed; allowed: 1..8 lower-case letters or digits", optarg);
 			break;
+		case 'L': cfg.link = optarg; break;
 		case 'h': usage(); return 0;
 		default: usage(); return 2;
 		}
@@ -1008,6 +1100,11 @@ int main(int argc, char **argv)
 			cmd_hist();
 		} else if (line[0] == 'Q') {
 			cmd_query();
+		} else if (line[0] == 'B') {
+			check_host_open();
+			if (cfg.sim_tag && pty_attached)
+				host_drain();
+			fprintf(out, "B %u\n", host_unread());
 		} else if (line[0] == 'R') {
 			board_reset();
 			fprintf(out, "OK\n");
@@ -1031,5 +1128,7 @@ int main(int argc, char **argv)
 	}
 	if (!cfg.no_pty)
 		uart_pty_stop(&pty);
+	if (cfg.link)
+		unlink(cfg.link);
 	return 0;
 }
