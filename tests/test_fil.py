@@ -59,6 +59,13 @@ def first(frames, pred):
     return next(((c, f) for c, f in frames if pred(f)), (None, None))
 
 
+def first_step(fr, pred):
+    """The cycle at which the control step of the first frame with ``pred`` began, and the
+    frame (its bytes leave after the step's echo is timed, a few ms later)."""
+    return next(((s, f) for s, (_, f) in zip(fr.frame_steps, fr.frames) if pred(f)),
+                (None, None))
+
+
 def duty_at(fr, cycle):
     """The harness's PWM duty at the end of the lockstep step that ended at ``cycle``."""
     h = fr.history()
@@ -233,15 +240,14 @@ def test_watchdog_stops_the_motor(elf, gains):
             assert fr.command("HB") == "OK"
         last_rx = fr.harness.query()["last_rx_cycle"]
         fr.advance(0.5)                             # then silence
-        c_trip, f_trip = first(fr.frames, lambda f: f.flags & int(P.Flag.WDG))
+        c_trip, f_trip = first_step(fr, lambda f: f.flags & int(P.Flag.WDG))
         assert f_trip is not None, "no WDG flag after 0.5 s of silence"
-        before = [f for c, f in fr.frames if c < c_trip]
+        before = [f for c, (_, f) in zip(fr.frame_steps, fr.frames) if c < c_trip]
         assert P.Flag.ARMED in P.Flag(before[-1].flags)
         assert not f_trip.flags & int(P.Flag.ARMED) and f_trip.u == 0
         silent = (c_trip - last_rx) / FREQ
-        # PROTOCOL.md: off in the first period after 250 ms without a valid message; the frame
-        # leaves ≤ 2 ms after its step starts
-        assert 0.250 < silent <= 0.250 + 0.010 + 0.002, silent
+        # PROTOCOL.md: off in the first period after 250 ms without a valid message
+        assert 0.250 < silent <= 0.250 + 0.010, silent
         h = fr.history()
         assert np.all(h["duty"][h["t"] >= c_trip / FREQ] == 0)
         print(f"\nwatchdog: motor off {1e3 * silent:.1f} ms after the host's last byte")
@@ -257,11 +263,11 @@ def test_ball_lost_stops_the_motor(elf, gains, echo_us):
         t_lost = fr.harness.cycle
         fr.echo_override = echo_us
         fr.advance(0.1)
-        c_trip, f_trip = first(fr.frames, lambda f: f.flags & int(P.Flag.BALL))
+        c_trip, f_trip = first_step(fr, lambda f: f.flags & int(P.Flag.BALL))
         assert f_trip is not None
         assert f_trip.echo_us == (0 if echo_us == 0 else pytest.approx(echo_us, abs=8))
-        # the echo of the trigger after t_lost is used one step later: ≤ 2 periods + the frame
-        assert (c_trip - t_lost) / FREQ <= 0.022
+        # the echo of the trigger after t_lost is used one step later: ≤ 2 periods
+        assert (c_trip - t_lost) / FREQ <= 0.020
         assert not f_trip.flags & int(P.Flag.ARMED) and f_trip.u == 0
         h = fr.history()
         assert np.all(h["duty"][h["t"] >= c_trip / FREQ] == 0)

@@ -150,9 +150,11 @@ class FirmwareRig:
         self.echo_override = None     # int µs: replaces the PING echo (fault injection)
         self.tilt_override_mv = None  # float mV: replaces the tilt output
         self.lines = []               # (cycle, bytes) of every non-frame line the AVR sent
-        self.frames = []              # (cycle, Frame) of every valid frame
+        self.frames = []              # (cycle, Frame) of every valid frame, as it arrived
+        self.frame_steps = []         # the cycle its control step began (the probe's rise)
         self.bad_frames = 0
         self._rxbuf = bytearray()
+        self._line_step = None        # the control step the line in _rxbuf came from
         self._hist = []
         self._u = 0.0
         self._lock = threading.RLock()
@@ -203,6 +205,7 @@ class FirmwareRig:
             self._rxbuf.clear()
             self.lines.clear()
             self.frames.clear()
+            self.frame_steps.clear()
             self._hist.clear()
             self.bad_frames = 0
 
@@ -278,6 +281,10 @@ class FirmwareRig:
             t0 = self._board_s()
             s, mv, echo = self._sensors()
             r = self.harness.step(mv, echo, n_us)
+            # a line that starts in this step comes from the control step that began last
+            # before it; one that began in this step cannot have sent anything yet (the
+            # step starts just before it, and a frame waits for the step's echo)
+            tx_step = self._last_rise if (r.rise and r.rise != self._last_rise) else r.rise
             if r.rise:
                 self._last_rise = r.rise
             if self._triggers is not None and r.triggers != self._triggers:
@@ -286,7 +293,7 @@ class FirmwareRig:
             if r.rx:
                 self.disturb.host(r.rx)
             if r.tx:
-                self._take_tx(r.tx, r.cycle)
+                self._take_tx(r.tx, r.cycle, tx_step or r.cycle)
             u = r.volts(self.supply_v)
             dz = self.disturb.deadband_V
             if dz:
@@ -304,11 +311,14 @@ class FirmwareRig:
                 self._hist.append((r.cycle, *s, mv, echo, r.duty, r.reverse, u))
             return r
 
-    def _take_tx(self, data, cycle):
+    def _take_tx(self, data, cycle, step=None):
+        if not self._rxbuf:
+            self._line_step = step
         self._rxbuf += data
         while (i := self._rxbuf.find(b"\n")) >= 0:
             line = bytes(self._rxbuf[:i + 1])
             del self._rxbuf[:i + 1]
+            line_step, self._line_step = self._line_step, step
             if line.startswith(b"T"):
                 try:
                     f = Frame.decode(line)
@@ -316,8 +326,8 @@ class FirmwareRig:
                     self.bad_frames += 1
                     continue
                 self.frames.append((cycle, f))
-                # the frame of the control step that began at the last probe rise
-                self.disturb.frame(f.flags, self._board_s(self._last_rise or cycle))
+                self.frame_steps.append(line_step or cycle)
+                self.disturb.frame(f.flags, self._board_s(line_step or cycle))
             else:
                 self.lines.append((cycle, line.rstrip(b"\r\n")))
 

@@ -82,6 +82,23 @@ static void ping_trigger() {
   SREG = sreg;
 }
 
+// Whether an echo is being timed: from the trigger until the echo ends, at most
+// kPingGateTicks (past LIM ECHO's 6 ms and the hold-off; a lost echo does not hold it).
+// Meanwhile no byte goes to the UART: its interrupt, running when an echo edge arrives,
+// delays the pin-change interrupt that stamps the edge (up to 8 us, 1.4 mm, measured in
+// firmware in the loop). The frame goes out after the echo, well before the next trigger
+// unless the spool is beyond about +0.4 m.
+static const uint16_t kPingGateTicks = 2 * 7000;   // 7 ms in 0.5 us ticks
+static bool ping_timing() {
+  uint8_t state = ping_state;
+  if (state != kPingWaitRise && state != kPingWaitFall) return false;
+  uint8_t sreg = SREG;
+  cli();
+  uint16_t since = (uint16_t)(TCNT1 - ping_trigger_ticks);
+  SREG = sreg;
+  return since < kPingGateTicks;
+}
+
 static void ping_setup() {
   uint8_t port = digitalPinToPort(BBLAB_PIN_PING);
   ping_in = portInputRegister(port);
@@ -153,7 +170,7 @@ void loop() {
   wdt_reset();
   uint32_t now = micros();
   while (core.can_rx() && Serial.available() > 0) core.rx((uint8_t)Serial.read(), now);
-  drain_tx();
+  if (!ping_timing()) drain_tx();
 
   now = micros();
   if (!core.due(now)) return;
