@@ -3,9 +3,11 @@
 
 * ``bblab rig ports``: serial ports, the known rig USB ids marked ``*``.
 * ``bblab rig serve [--pty] [--speedup X] [--seed S]
-  [--fault drop=P,corrupt=P,disconnect=T,disconnect_after=N] [--firmware ELF]``:
-  serve the simulated rig; prints the URL (or the pty path) to connect to, then serves
-  until Ctrl-C.
+  [--fault drop=P,corrupt=P,disconnect=T,disconnect_after=N] [--disturb SPEC]
+  [--firmware ELF]``: serve the simulated rig (or the real firmware in simavr); prints the
+  URL (or the pty path) to connect to, then serves until Ctrl-C. ``--disturb`` takes
+  :mod:`bblab.simulate.disturb`'s spec, e.g. ``"kick:t=2,dv=0.05;deadband:V=0.8"`` or its
+  JSON, the same for both.
 * ``bblab rig step [--port P] [--reference R] [--duration S] [--poles …|--gains …]``: a
   closed-loop step with the report's design (poles −6±6j, −20, −60) by default; prints
   the metrics (``--json`` for JSON).
@@ -47,6 +49,12 @@ def register(sub):
                    help="inject faults: frame loss and corruption probabilities; drop the link "
                         "after N frames sent (disconnect_after=N) or T board seconds after "
                         "power-on (disconnect=T)")
+    a.add_argument("--disturb", default="", metavar="SPEC",
+                   help="disturbances and faults on the run clock (t = 0 at the first ARMED "
+                        "frame after START): kick:t=S,dv=M/S; push:t=S,a=M/S2[,dur=S]; "
+                        "dropout:t=S,dur=S; burst:t=S,dur=S,sigma=M; drift:[t=S,]rate=MV/S"
+                        "[,dur=S]; deadband:V=V; seed=N, joined by ';' (or the JSON form); "
+                        "the same spec as bblab.simulate.simulate(disturb=...)")
     a.add_argument("--tcp-port", type=int, default=0,
                    help="TCP port, 1 … 65535 (default 0: any free one)")
     a.add_argument("--variant", choices=("published", "corrected"), default="published")
@@ -106,17 +114,20 @@ def run_serve(args):
         if args.fault or args.tcp_port or args.variant != "published":
             raise ValueError("--fault, --tcp-port and --variant apply to the simulated rig only, "
                              "not with --firmware")
-        return fil.serve(args.firmware, seed=args.seed, speedup=args.speedup)
+        return fil.serve(args.firmware, seed=args.seed, speedup=args.speedup,
+                         disturb=args.disturb or None)
 
     from ..rig.simlink import SimServer
     from ..rig.simrig import Faults, SimRig
+    from ..simulate.disturb import Disturbances
 
     faults = Faults.parse(args.fault)
+    disturb = Disturbances.parse(args.disturb, seed=None) if args.disturb else None
     if not (args.speedup > 0):
         raise ValueError(f"--speedup = {args.speedup!r} is out of range; allowed: > 0")
     if not (0 <= args.tcp_port <= 65535):
         raise ValueError(f"--tcp-port = {args.tcp_port} is out of range; allowed: {_PORTS}")
-    rig = SimRig(variant=args.variant, seed=args.seed, faults=faults)
+    rig = SimRig(variant=args.variant, seed=args.seed, faults=faults, disturb=disturb)
     try:
         srv = SimServer(rig, speedup=args.speedup, pty=args.pty, port=args.tcp_port)
     except OSError as e:
@@ -129,6 +140,9 @@ def run_serve(args):
     print(f"simulated rig (seed {args.seed}, speedup {args.speedup:g}); connect with "
           f"Rig.connect({srv.url!r}) or BBLAB_PORT={srv.url}; Ctrl-C stops", file=sys.stderr,
           flush=True)
+    if disturb:
+        print(f"disturbances (run clock: t = 0 at the first ARMED frame after START): {disturb}",
+              file=sys.stderr, flush=True)
     try:
         srv.serve_forever()
     except KeyboardInterrupt:

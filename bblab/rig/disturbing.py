@@ -16,7 +16,7 @@ Nothing here knows the board: the board tells it host bytes, frames and its time
 Examples
 --------
 >>> d = RigDisturbance("kick:t=0.02,dv=0.1")
->>> d.host(b"START\\n"); d.frame(0x10, 0.5)             # the first ARMED frame: t = 0
+>>> d.host(b"START\\n"); d.frame(0x20, 0.5)             # the first ARMED frame: t = 0
 True
 >>> d.kick(0.51), d.kick(0.52), d.run_time(0.53)
 (0.0, 0.1, 0.03)

@@ -53,7 +53,7 @@ from .. import model as _model
 from ..simulate.sensors import Ping, TiltSensor
 from .link import PERIOD_S
 
-__all__ = ["CHANNELS", "QUANT", "AgreementBound", "LinearLoop", "agreement_bound"]
+__all__ = ["CHANNELS", "QUANT", "SIGMA", "AgreementBound", "LinearLoop", "agreement_bound"]
 
 #: The error channels of the loop: PING position (m), tilt angle (rad), motor voltage (V),
 #: and the actuation time (s, on each step of u).
@@ -66,6 +66,17 @@ QUANT = {
     "theta": _TILT.vref_V / _TILT.full_scale / _TILT.sensitivity_V_per_g,   # 1 count, near level
     "u": 12.0 / 255.0,                                               # 1 PWM count
     "time": 30e-6,                                                   # ≈ 3σ of the sketch's
+}
+#: The standard deviation of the same differences, for the RMS figure: the echo's as the
+#: sum of the simulated rig's rounding (1/12 µs²) and the firmware's, two edges floored to
+#: 0.5 µs ticks (2·0.5²/12) then rounded to µs (1/12); the ADC's and the PWM's as two
+#: independent roundings (1/6 count²); the actuation time's as measured (11 µs) on a step
+#: of u of ``du_rms_V``.
+SIGMA = {
+    "x": np.sqrt(1 / 12 + 2 * 0.25 / 12 + 1 / 12) * _PING.resolution_m,
+    "theta": np.sqrt(1 / 6) * QUANT["theta"],
+    "u": np.sqrt(1 / 6) * QUANT["u"],
+    "time": 11e-6,
 }
 
 
@@ -191,23 +202,30 @@ class AgreementBound:
         ‖h‖₁ per error channel, to x̂ and to u.
     terms : dict
         Each channel's share of the bound, ``{channel: (x_m, u_V)}``.
+    rms_x_m, rms_u_V : float
+        The RMS difference the quantizers give as independent errors (:data:`SIGMA`,
+        through ‖h‖₂): what two runs typically show, against the worst case above.
     """
 
     x_m: float
     u_V: float
     gains: dict
     terms: dict
+    rms_x_m: float = 0.0
+    rms_u_V: float = 0.0
 
     def summary(self):
         """One line per channel and the total (str)."""
         rows = [f"  {c:6s} |dx| <= {1e3 * tx:6.3f} mm   |du| <= {1e3 * tu:6.1f} mV"
                 for c, (tx, tu) in self.terms.items()]
         return "\n".join(rows + [f"  total  |dx| <= {1e3 * self.x_m:6.3f} mm   "
-                                 f"|du| <= {1e3 * self.u_V:6.1f} mV"])
+                                 f"|du| <= {1e3 * self.u_V:6.1f} mV",
+                                 f"  RMS    dx ~ {1e3 * self.rms_x_m:6.3f} mm      "
+                                 f"du ~ {1e3 * self.rms_u_V:6.1f} mV"])
 
 
-def agreement_bound(K, *, alpha=0.5, actuation_us=830.0, du_step_V=1.0, params=None,
-                    variant="published", quant=None):
+def agreement_bound(K, *, alpha=0.5, actuation_us=830.0, du_step_V=1.0, du_rms_V=0.1,
+                    params=None, variant="published", quant=None):
     """The bound on the difference of the two rigs' frames (x̂, u) for gains ``K``.
 
     Parameters
@@ -217,6 +235,8 @@ def agreement_bound(K, *, alpha=0.5, actuation_us=830.0, du_step_V=1.0, params=N
         As :class:`LinearLoop`.
     du_step_V : float
         The largest step of u between periods (V), for the actuation-time term.
+    du_rms_V : float
+        Its RMS (V), for the RMS figure.
     quant : dict, optional
         Error differences per channel (default :data:`QUANT`).
 
@@ -229,5 +249,73 @@ def agreement_bound(K, *, alpha=0.5, actuation_us=830.0, du_step_V=1.0, params=N
     g = loop.gains()
     scale = {c: q[c] * (du_step_V if c == "time" else 1.0) for c in CHANNELS}
     terms = {c: (g[c][0] * scale[c], g[c][1] * scale[c]) for c in CHANNELS}
+    var_x = var_u = 0.0
+    for c in CHANNELS:
+        hx, hu = loop.impulse(c)
+        sig = SIGMA[c] * (du_rms_V if c == "time" else 1.0)
+        var_x += float(hx @ hx) * sig ** 2
+        var_u += float(hu @ hu) * sig ** 2
     return AgreementBound(float(sum(t[0] for t in terms.values())),
-                          float(sum(t[1] for t in terms.values())), g, terms)
+                          float(sum(t[1] for t in terms.values())), g, terms,
+                          float(np.sqrt(var_x)), float(np.sqrt(var_u)))
+
+
+def transcripts(K, nbar, *, reference=0.05, seconds=3.0, seed=0, disturb=None, elf=None,
+                noise=False, actuation_us=830):
+    """The same scripted session on the simulated rig and in firmware in the loop.
+
+    Both get ``K``, ``NBAR``, ``REF``, generous limits, ``MODE CL``, ``TEL 1`` and then
+    ``START``, so their first ``ARMED`` frame is the first armed period (run time 0, the
+    disturbances' too), and run ``seconds`` of board time in lockstep.
+
+    Parameters
+    ----------
+    K, nbar : gains (V/m, V s/m, V/rad, V s/rad) and the reference gain (V/m)
+    reference : float
+        Step (m).
+    seconds : float
+        Board time after ``START`` (s).
+    seed : int
+    disturb : bblab.simulate.disturb.Disturbances or str, optional
+    elf : str or Path, optional
+        The firmware (default the reference sketch, built if missing).
+    noise : bool
+        Keep the default sensor noise (its draws differ between the two: their ``START``
+        comes at different periods); False: none, only the disturbances' (seeded on the run
+        clock, the same in both).
+    actuation_us : int
+        The simulated rig's ``actuation_us``.
+
+    Returns
+    -------
+    (list of Frame, list of Frame, FirmwareRig)
+        The ``ARMED`` frames of the simulated rig and of the firmware, and the (closed)
+        FirmwareRig, for its :meth:`~bblab.rig.fil_rig.FirmwareRig.history`.
+    """
+    from .commands import gains_line, nbar_line, ref_line, tel_line
+    from .fil_rig import FirmwareRig
+    from .frame import Flag, Frame
+    from .simrig import SimRig
+
+    lines = [gains_line(K), nbar_line(nbar), ref_line(reference), "LIM WDG 10000",
+             "LIM TH 1.5", "MODE CL", tel_line(1), "START"]
+    quiet = {} if noise else {"noise_x_m": 0.0, "noise_theta_rad": 0.0}
+    rig = SimRig(seed=seed, disturb=disturb, actuation_us=actuation_us, **quiet)
+    rig.power_on()
+    rig.take()
+    rig.receive(("\n".join(lines) + "\n").encode("ascii"))
+    out = bytearray()
+    for _ in range(round(seconds / PERIOD_S)):
+        rig.advance(step_us=900)
+        out += rig.take()
+    sim = [Frame.decode(ln + b"\n") for ln in bytes(out).split(b"\n") if ln.startswith(b"T")]
+    with FirmwareRig(elf, seed=seed, pty=False, disturb=disturb, **quiet) as fr:
+        fr.wait_ready()
+        for line in lines:
+            reply = fr.command(line)
+            if reply != "OK":
+                raise RuntimeError(f"{line!r} was refused: {reply}")
+        fr.advance(seconds)
+        fw = [f for _, f in fr.frames]
+    armed = int(Flag.ARMED)
+    return ([f for f in sim if f.flags & armed], [f for f in fw if f.flags & armed], fr)

@@ -66,13 +66,16 @@ __all__ = [
 ]
 
 
-def serve(elf, *, seed=0, speedup=None, print_fn=print, duration_s=None, pins=None):
+def serve(elf, *, seed=0, speedup=None, print_fn=print, duration_s=None, pins=None,
+          disturb=None, lockstep=True):
     """``bblab rig serve --firmware ELF``: serve the real firmware, against the plant, on a pty.
 
     Builds the harness if needed, starts the firmware in lockstep with the simulated plant
     and prints the pty to connect to (``bblab.rig.Rig.connect(path)``, or any serial
     terminal at 115200 baud). Opening the pty resets the simulated Uno, as the DTR
-    auto-reset does, so the host sees ``READY``. Runs until Ctrl-C (or ``duration_s``).
+    auto-reset does, so the host sees ``READY`` (and the plant starts afresh). Board time
+    runs in lockstep with the host (:meth:`FirmwareRig.start`): never ahead of what it has
+    read, and not while the board owes it nothing. Runs until Ctrl-C (or ``duration_s``).
 
     Parameters
     ----------
@@ -88,6 +91,10 @@ def serve(elf, *, seed=0, speedup=None, print_fn=print, duration_s=None, pins=No
         Stop after this long (wall-clock s); None = until Ctrl-C.
     pins : dict, optional
         Harness pin options (default: the reference sketch's ``pins.h``).
+    disturb : bblab.simulate.disturb.Disturbances or str, optional
+        Disturbances and faults (``bblab rig serve --disturb``).
+    lockstep : bool
+        See :meth:`FirmwareRig.start`.
 
     Returns
     -------
@@ -105,20 +112,24 @@ def serve(elf, *, seed=0, speedup=None, print_fn=print, duration_s=None, pins=No
                  "`make -C firmware` (firmware/build/bblab_rig.elf)")
         return 2
     try:
-        fr = FirmwareRig(elf, seed=seed, pins=pins, record=False)
+        fr = FirmwareRig(elf, seed=seed, pins=pins, record=False, disturb=disturb)
     except (FilUnavailable, HarnessError, ValueError) as e:
         print_fn(f"error: {e}")
         return 2
     with fr:
         try:
-            fr.start(speedup)
+            fr.start(speedup, lockstep=lockstep)
         except ValueError as e:
             print_fn(f"error: {e}")
             return 2
         print_fn(fr.port)
         print_fn(f"firmware in the loop: {Path(elf).name} in simavr (16 MHz ATmega328P) against the "
-                 f"simulated plant, {'real time' if speedup is None else f'x{speedup:g}'}; "
-                 "opening the port resets the board; Ctrl-C stops")
+                 f"simulated plant, {'real time' if speedup is None else f'x{speedup:g}'} at most"
+                 f"{', in lockstep with the host' if lockstep else ''}; opening the port resets "
+                 "the board; Ctrl-C stops")
+        if fr.disturb.spec:
+            print_fn(f"disturbances (t = 0 at the first ARMED frame after START): "
+                     f"{fr.disturb.spec}")
         t_end = None if duration_s is None else time.monotonic() + float(duration_s)
         warned = False
         try:

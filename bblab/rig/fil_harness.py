@@ -61,6 +61,12 @@ class HarnessStep:
         Cycle at which the last control step began (the timing probe's rising edge; 0: none).
     unread : int
         Bytes sent to the pty that its host has not read yet (0 without a pty).
+    pending : int
+        Host bytes (pty or ``W``) waiting for the simulated wire.
+    resets : int
+        Resets of the AVR so far (``R``, a host opening the pty, the sketch's own).
+    hosts : int
+        Hosts that have the pty open.
 
     Examples
     --------
@@ -81,6 +87,9 @@ class HarnessStep:
     avg_duty: float | None = None
     rise: int = 0
     unread: int = 0
+    pending: int = 0
+    resets: int = 0
+    hosts: int = 0
 
     def volts(self, supply_v):
         """The motor voltage over the step (V): the averaged duty / 255 · ``supply_v`` (the
@@ -223,20 +232,29 @@ class Harness:
             rx = bytes.fromhex(line[2:])
             line = self._readline()
         w = line.split()
-        if w[0] != "P" or len(w) not in (7, 10):
+        if w[0] != "P" or len(w) not in (7, 13):
             raise HarnessError(f"unexpected harness answer {line!r}")
         self.cycle = int(w[3])
-        more = (float(w[7]), int(w[8]), int(w[9])) if len(w) == 10 else (None, 0, 0)
+        more = ((float(w[7]), *(int(v) for v in w[8:13])) if len(w) == 13
+                else (None, 0, 0, 0, 0, 0))
         return HarnessStep(int(w[1]), w[2] == "1", int(w[3]), int(w[4]), int(w[5]), int(w[6]), tx,
                            rx, *more)
 
-    def unread(self):
-        """Bytes sent to the pty that its host has not read yet (``B``)."""
+    def link(self):
+        """The host link now (``B``), without running the AVR.
+
+        Returns
+        -------
+        dict
+            ``unread`` (bytes the host has not read), ``pending`` (host bytes not on the
+            wire yet), ``resets``, ``hosts`` (as in :class:`HarnessStep`).
+        """
         self._send("B")
-        w = self._readline().split()
-        if len(w) != 2 or w[0] != "B":
-            raise HarnessError(f"unexpected harness answer {' '.join(w)!r}")
-        return int(w[1])
+        line = self._readline()
+        w = line.split()
+        if len(w) != 5 or w[0] != "B":
+            raise HarnessError(f"unexpected harness answer {line!r}")
+        return dict(zip(("unread", "pending", "resets", "hosts"), (int(v) for v in w[1:])))
 
     def write(self, data):
         """Queue host bytes on the simulated serial wire (they arrive at 115200 baud)."""

@@ -21,11 +21,10 @@ every line gets exactly one), and telemetry once a ``TEL n`` (n ≥ 1) was answe
 
 from __future__ import annotations
 
-import collections
 from pathlib import Path
 
 from .fil_harness import STEP_US
-from .fil_rig import FirmwareRig
+from .fil_rig import FirmwareRig, HostDialogue
 from .link import PERIOD_US
 
 __all__ = ["FilBoard"]
@@ -97,11 +96,14 @@ class FilBoard:
 
     # -- the board interface --------------------------------------------------------------------
     def _reset_dialogue(self):
-        self._booting = True
-        self._asked = collections.deque()     # host lines not answered yet
-        self._host = bytearray()              # host bytes after the last '\n'
-        self._line = bytearray()              # AVR bytes after the last '\n'
-        self.tel_n = 0
+        # host lines count from when they are written (the W queue), not when they are on
+        # the wire, so a line written is owed a reply at once
+        self.dialogue = HostDialogue()
+
+    @property
+    def tel_n(self):
+        """The telemetry rate the firmware last answered ``OK`` to (``TEL n``)."""
+        return self.dialogue.tel_n
 
     def power_on(self):
         """Reset the AVR, the plant and the noise; the ``READY`` banner comes as it boots."""
@@ -129,17 +131,14 @@ class FilBoard:
     @property
     def owes_output(self):
         """Whether running on brings output: the banner, a reply, or telemetry."""
-        return self._booting or bool(self._asked) or self.tel_n > 0
+        return self.dialogue.owes
 
     def receive(self, data):
         """Host bytes: queued on the simulated wire now (they arrive at 115200 baud)."""
         if not self.powered or not data:
             return
         self.fr.harness.write(bytes(data))
-        self._host += data
-        *lines, rest = bytes(self._host).split(b"\n")
-        self._host = bytearray(rest)
-        self._asked.extend(line.rstrip(b"\r") for line in lines)
+        self.dialogue.host(bytes(data))
 
     def take(self, n=None):
         """Remove and return up to ``n`` bytes (all when None) of the board's output."""
@@ -160,22 +159,5 @@ class FilBoard:
             tx = fr.step(min(STEP_US, left)).tx
             if tx:
                 self.outbox += tx
-                self._heard(tx)
+                self.dialogue.board(tx)
         self.now_us += PERIOD_US
-
-    def _heard(self, data):
-        self._line += data
-        while (i := self._line.find(b"\n")) >= 0:
-            line = bytes(self._line[:i]).rstrip(b"\r")
-            del self._line[:i + 1]
-            if line.startswith(b"T"):
-                continue
-            if line.startswith(b"READY"):        # booted (or reset itself): a fresh dialogue
-                self._booting = False
-                self._asked.clear()
-                self.tel_n = 0
-                continue
-            asked = self._asked.popleft() if self._asked else b""
-            word, _, arg = asked.partition(b" ")
-            if word == b"TEL" and line == b"OK" and arg.isdigit():
-                self.tel_n = int(arg)

@@ -22,6 +22,7 @@ deterministically (:meth:`~FirmwareRig.command`, :meth:`~FirmwareRig.advance`).
 
 from __future__ import annotations
 
+import collections
 import math
 import threading
 import time
@@ -41,6 +42,7 @@ from .simrig import NOISE_THETA_RAD, NOISE_X_M, rig_plant
 __all__ = [
     "HOST_AHEAD_BYTES",
     "FirmwareRig",
+    "HostDialogue",
 ]
 
 #: Served on a pty, the loop waits while the host has this many bytes or more to read
@@ -48,6 +50,62 @@ __all__ = [
 HOST_AHEAD_BYTES = 256
 _ALIGN_US = 100       # a step ends this long before the next control step is due
 _ALIGN_SLACK_US = 80  # ... give or take this much, before the next step is shortened
+
+
+class HostDialogue:
+    """What a board owes its host, read from the bytes both ways (the firmware's state is
+    inside the AVR): the banner after a reset until ``READY`` arrives, one reply per host
+    line (PROTOCOL.md: every line gets exactly one), and telemetry once a ``TEL n`` (n ≥ 1)
+    was answered ``OK``.
+
+    Examples
+    --------
+    >>> d = HostDialogue(); d.board(b"READY proto=1 fw=1.0.0\\n"); d.owes
+    False
+    >>> d.host(b"TEL 1\\n"); d.owes, d.board(b"OK\\n"), d.tel_n
+    (True, None, 1)
+    """
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self):
+        """A reset of the board: its banner is due, nothing asked, telemetry off."""
+        self.booting = True
+        self.asked = collections.deque()     # host lines not answered yet
+        self._host = bytearray()              # host bytes after the last '\n'
+        self._line = bytearray()              # board bytes after the last '\n'
+        self.tel_n = 0
+
+    @property
+    def owes(self):
+        """Whether running on brings output the host waits for."""
+        return self.booting or bool(self.asked) or self.tel_n > 0
+
+    def host(self, data):
+        """Host bytes: each line they complete is owed a reply."""
+        self._host += data
+        *lines, rest = bytes(self._host).split(b"\n")
+        self._host = bytearray(rest)
+        self.asked.extend(line.rstrip(b"\r") for line in lines)
+
+    def board(self, data):
+        """Board bytes: the banner, replies (matched to the lines in order), frames."""
+        self._line += data
+        while (i := self._line.find(b"\n")) >= 0:
+            line = bytes(self._line[:i]).rstrip(b"\r")
+            del self._line[:i + 1]
+            if line.startswith(b"T"):
+                continue
+            if line.startswith(b"READY"):        # booted (or reset itself): a fresh dialogue
+                self.booting = False
+                self.asked.clear()
+                self.tel_n = 0
+                continue
+            asked = self.asked.popleft() if self.asked else b""
+            word, _, arg = asked.partition(b" ")
+            if word == b"TEL" and line == b"OK" and arg.isdigit():
+                self.tel_n = int(arg)
 
 
 class FirmwareRig:
@@ -161,8 +219,10 @@ class FirmwareRig:
         self._thread = None
         self._stop = threading.Event()
         self.lag_s = 0.0
-        self.host_waits = 0           # times the served loop waited for its host to read
+        self._hosts = self._resets = 0
+        self.host_waits = 0           # times the served loop waited for its host
         self.host_wait_s = 0.0        # wall time it waited
+        self.dialogue = HostDialogue()  # what the board owes its host, from the taps
         self.harness = Harness(self.elf, pins=sketch_pins() if pins is None else pins, pty=pty,
                                tap=True, sim_tag=sim_tag, link=link)
         self._period_cycles = PERIOD_US * self.harness.freq_hz // 1_000_000
@@ -220,6 +280,14 @@ class FirmwareRig:
         self._last_rise = 0
         self._triggers = None
         self.disturb.reset()
+        self.dialogue = HostDialogue()
+
+    def _host_opened(self):
+        """A host opened the pty, which reset the AVR (the Uno's DTR reset): serve it a fresh
+        rig, plant, noise and disturbances included, so every session starts alike."""
+        self.plant.reset(self.x0)
+        self._restart_sensors()
+        self._u = 0.0
 
     def _noise_x(self):
         return self._noise.normal(0.0, self.noise_x_m) if self.noise_x_m else 0.0
@@ -285,6 +353,11 @@ class FirmwareRig:
             # before it; one that began in this step cannot have sent anything yet (the
             # step starts just before it, and a frame waits for the step's echo)
             tx_step = self._last_rise if (r.rise and r.rise != self._last_rise) else r.rise
+            if r.hosts and not self._hosts:      # a host opened the pty: the AVR was reset
+                self._host_opened()
+            elif r.resets != self._resets:       # a reset: its banner comes
+                self.dialogue = HostDialogue()
+            self._hosts, self._resets = r.hosts, r.resets
             if r.rise:
                 self._last_rise = r.rise
             if self._triggers is not None and r.triggers != self._triggers:
@@ -292,8 +365,10 @@ class FirmwareRig:
             self._triggers = r.triggers
             if r.rx:
                 self.disturb.host(r.rx)
+                self.dialogue.host(r.rx)
             if r.tx:
                 self._take_tx(r.tx, r.cycle, tx_step or r.cycle)
+                self.dialogue.board(r.tx)
             u = r.volts(self.supply_v)
             dz = self.disturb.deadband_V
             if dz:
@@ -308,7 +383,7 @@ class FirmwareRig:
             else:                                # any plant with step(u, dt) will do
                 self.plant.step(u, n_us * 1e-6)
             if self.record:
-                self._hist.append((r.cycle, *s, mv, echo, r.duty, r.reverse, u))
+                self._hist.append((r.cycle, *s, mv, echo, r.duty, r.reverse, u, r.triggers))
             return r
 
     def _take_tx(self, data, cycle, step=None):
@@ -392,18 +467,21 @@ class FirmwareRig:
         dict
             ``t`` (s, end of step), ``x`` (m), ``x_dot`` (m/s), ``theta`` (rad),
             ``theta_dot`` (rad/s): the plant's true state at the start of the step;
-            ``tilt_mv``, ``echo_us``: the sensor inputs; ``duty``, ``reverse``, ``u`` (V):
-            the motor output at the end of the step.
+            ``tilt_mv``, ``echo_us``: the sensor inputs (the echo to the cycle, as the PING
+            gives it; it answers the step's trigger, if one comes); ``duty``, ``reverse``: the
+            PWM at the end of the step; ``u`` (V): the voltage the plant got over the step (the
+            PWM averaged, less a deadband); ``triggers``: PING triggers so far.
         """
         with self._lock:
-            h = np.array(self._hist, dtype=float).reshape(-1, 10)
-        names = ("t", "x", "x_dot", "theta", "theta_dot", "tilt_mv", "echo_us", "duty", "reverse", "u")
+            h = np.array(self._hist, dtype=float).reshape(-1, 11)
+        names = ("t", "x", "x_dot", "theta", "theta_dot", "tilt_mv", "echo_us", "duty", "reverse",
+                 "u", "triggers")
         out = {name: h[:, i].copy() for i, name in enumerate(names)}
         out["t"] /= self.harness.freq_hz
         return out
 
     # -- serving ----------------------------------------------------------------------------------
-    def start(self, speedup=None):
+    def start(self, speedup=None, lockstep=True):
         """Serve: run the loop on a background thread, paced to ``speedup`` × real time.
 
         Parameters
@@ -413,8 +491,17 @@ class FirmwareRig:
             hardware, so a host's timing and the firmware watchdog mean what they mean on
             the rig); ``math.inf`` = unpaced, as fast as simavr runs. In either case the board
             never runs more than :data:`HOST_AHEAD_BYTES` of output ahead of its host: a host
-            that reads slowly, or pauses, slows or stops board time (lockstep), so it loses no
-            byte and the watchdog does not trip for it.
+            that reads slowly, or pauses, slows or stops board time, so it loses no byte and
+            the watchdog does not trip for it.
+        lockstep : bool
+            While a host has the pty open, run only while the board owes it output (its
+            banner, a reply, telemetry) or its bytes wait for the wire, as
+            ``Rig.connect("fil")`` does in-process: board time then does not pass while the
+            host thinks between commands, so a session gives the same result however slow
+            the host (to the few µs at which its heartbeats land). False: board time runs on
+            regardless (still never ahead of what the host has read). A host opening the pty
+            resets the AVR (the Uno's DTR reset) and, served, the plant, the noise and the
+            disturbances too, so every session starts alike.
 
         Raises
         ------
@@ -427,16 +514,18 @@ class FirmwareRig:
         if self._thread is not None:
             return
         self._stop.clear()
-        self._thread = threading.Thread(target=self._serve, args=(speedup,), daemon=True,
-                                        name="bblab-fil")
+        self._thread = threading.Thread(target=self._serve, args=(speedup, bool(lockstep)),
+                                        daemon=True, name="bblab-fil")
         self._thread.start()
 
-    def _serve(self, speedup):
+    def _serve(self, speedup, lockstep=True):
         t0_sim, t0_wall = self.time_s, time.monotonic()
         try:
             while not self._stop.is_set():
                 r = self.step()
-                if r.unread >= HOST_AHEAD_BYTES and self._wait_for_host():
+                hold = r.unread >= HOST_AHEAD_BYTES or (
+                    lockstep and r.hosts and not (self.dialogue.owes or r.pending))
+                if hold and self._wait_for_host(lockstep):
                     t0_sim, t0_wall = self.time_s, time.monotonic()   # board time stood still
                     continue
                 if math.isfinite(speedup):
@@ -447,17 +536,20 @@ class FirmwareRig:
         except Exception as e:   # noqa: BLE001 - reported to the caller by stop()/error
             self.error = e
 
-    def _wait_for_host(self):
-        """Lockstep with the host: board time stands still until it has read what was sent
-        (down to a frame's worth). Returns whether it waited."""
+    def _wait_for_host(self, lockstep):
+        """Board time stands still until the host has read what was sent (down to a frame's
+        worth) and, in lockstep, until the board owes it something or it wrote. Returns
+        whether it waited."""
         t0 = time.monotonic()
         self.host_waits += 1
         while not self._stop.is_set():
             with self._lock:
-                left = self.harness.unread()
-            if left < HOST_AHEAD_BYTES // 4:
+                link = self.harness.link()
+            behind = link["unread"] >= HOST_AHEAD_BYTES // 4
+            idle = lockstep and link["hosts"] and not (self.dialogue.owes or link["pending"])
+            if not (behind or idle):
                 break
-            time.sleep(0.001)
+            time.sleep(0.0005)
         self.host_wait_s += time.monotonic() - t0
         return True
 

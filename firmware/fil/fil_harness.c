@@ -13,9 +13,11 @@
  *   S <tilt_mV> <echo_us> <n_us>  set the sensor inputs (the echo to the cycle: µs with a
  *                                 fraction, as a real echo has), advance the AVR n_us µs
  *                                 -> P <duty> <dir> <cycle> <rx> <tx> <trig> <avg> <rise> <unread>
+ *                                      <pending> <resets> <hosts>
  *   W <hex>                       queue host bytes on the simulated wire   -> OK
  *   Q                             counters and timing measurements        -> Q k=v ...
- *   B                             bytes the host has not read yet          -> B <n>
+ *   B                             the host link now: bytes it has not read, bytes it wrote
+ *                                 that wait for the wire, resets, hosts    -> B <unread> <pending> <resets> <hosts>
  *   Z                             zero the timing measurements             -> OK
  *   X                             exit                                     -> BYE
  *
@@ -465,6 +467,16 @@ static void pty_pull(void)
 		rxq_push(uart_pty_fifo_read(&pty.pty.out));
 }
 
+/* Host bytes not on the wire yet: in our queue, and in uart_pty's FIFO. */
+static uint32_t host_pending(void)
+{
+	pty_pull();
+	pthread_mutex_lock(&rxq.lock);
+	uint32_t n = rxq.count;
+	pthread_mutex_unlock(&rxq.lock);
+	return n;
+}
+
 static void host_drain(void)
 {
 	while (hostq_count && !uart_pty_fifo_isfull(&pty.pty.in)) {
@@ -892,10 +904,11 @@ static void cmd_step(const char *args)
 	if (cfg.sim_tag && pty_attached)
 		host_drain();
 	reply_tap();
-	fprintf(out, "P %d %d %llu %llu %llu %llu %.4f %llu %u\n", read_duty(), port_bit(&dir_p),
-	        (unsigned long long)t_end, (unsigned long long)rx_bytes,
+	fprintf(out, "P %d %d %llu %llu %llu %llu %.4f %llu %u %u %llu %d\n", read_duty(),
+	        port_bit(&dir_p), (unsigned long long)t_end, (unsigned long long)rx_bytes,
 	        (unsigned long long)tx_bytes, (unsigned long long)pg.triggers, avg,
-	        (unsigned long long)probe.rise, host_unread());
+	        (unsigned long long)probe.rise, host_unread(), host_pending(),
+	        (unsigned long long)resets, hosts);
 }
 
 static void cmd_write(const char *args)
@@ -1104,7 +1117,8 @@ int main(int argc, char **argv)
 			check_host_open();
 			if (cfg.sim_tag && pty_attached)
 				host_drain();
-			fprintf(out, "B %u\n", host_unread());
+			fprintf(out, "B %u %u %llu %d\n", host_unread(), host_pending(),
+			        (unsigned long long)resets, hosts);
 		} else if (line[0] == 'R') {
 			board_reset();
 			fprintf(out, "OK\n");
