@@ -147,3 +147,185 @@ def test_exact_method_refuses_timed_disturbances(des):
         simulate.simulate(des, method="exact", disturb="kick:t=1,dv=0.1")
     with pytest.raises(ValueError, match="kick.dv"):
         simulate.simulate(des, disturb="kick:t=1,dv=3")
+
+
+# --- on the rigs --------------------------------------------------------------------------------
+
+from bblab.rig import fidelity, fil  # noqa: E402
+from bblab.rig import protocol as P  # noqa: E402
+from bblab.rig.disturbing import RigDisturbance  # noqa: E402
+from bblab.rig.simrig import SimRig  # noqa: E402
+
+MISSING = fil.missing_tools(sketch=True)
+T_RIG = 0.01     # the rig's control period (PROTOCOL.md: 100 Hz)
+RIG_BLOCKS = Blocks(nonlinear=True, centripetal=False, pwm=True, ping=Ping(), tilt=TiltSensor(),
+                    velocity="difference", alpha=0.5, saturation_V=12.0)
+
+
+@pytest.fixture(scope="module")
+def elf(tmp_path_factory):
+    if MISSING:
+        pytest.skip("firmware-in-the-loop needs: " + "; ".join(MISSING))
+    fil.build_harness()
+    return fil.build_firmware(build_dir=tmp_path_factory.mktemp("disturb_avr"))
+
+
+def test_the_run_clock_starts_at_the_first_armed_frame_after_start():
+    d = RigDisturbance("kick:t=0.02,dv=0.1")
+    assert d.frame(int(P.Flag.ARMED), 0.1) is False          # armed, but no START seen
+    d.host(b"MODE CL\nSTA")
+    d.host(b"RT\r\n")
+    assert d.frame(0, 0.2) is False                           # not armed yet
+    assert d.frame(int(P.Flag.ARMED), 0.3) is True and d.run_time(0.35) == pytest.approx(0.05)
+    assert [d.kick(t) for t in (0.30, 0.31, 0.32, 0.33)] == [0.0, 0.0, 0.1, 0.0]
+    d.host(b"START\n")                                        # a new run restarts it
+    assert d.frame(int(P.Flag.ARMED), 1.0) is True and d.kick(1.02) == 0.1
+    d.reset()
+    assert d.run_time(1.0) is None and d.kick(2.0) == 0.0
+
+
+def test_the_sim_rig_logs_the_spec_in_the_session_metadata(tmp_path):
+    import json
+
+    from bblab.rig import Rig
+
+    spec = "kick:t=0.5,dv=0.05;seed=2"
+    with Rig.connect("sim", log_dir=tmp_path, disturb=spec) as rig:
+        rig.set_design(K_rig := [13.9274, 3.2497, 0.6386, -0.0069])
+        rig.set_limits(angle_rad=1.5)
+        run = rig.step_experiment(0.05, duration_s=1.0)
+        meta = json.loads(rig.last_log.meta_path.read_text())
+    want = D.Disturbances.parse(spec).to_dict()
+    assert run.meta["sim"]["disturb"] == want and meta["sim"]["disturb"] == want
+    assert K_rig == [13.9274, 3.2497, 0.6386, -0.0069]
+    with pytest.raises(ValueError, match="kick.dv = 2.0 is out of range"):
+        SimRig(disturb="kick:t=1,dv=2")
+
+
+def test_a_deadband_on_the_sim_rig_is_its_deadzone():
+    def frames(**kw):
+        rig = SimRig(seed=1, **kw)
+        rig.power_on()
+        rig.receive(b"K 13.9 3.25 0.64 -0.007\nNBAR 13.9\nREF 0.05\nLIM TH 1.5\nLIM WDG 10000\n"
+                    b"MODE CL\nTEL 1\nSTART\n")
+        for _ in range(150):
+            rig.advance(step_us=900)
+        return rig.take()
+
+    assert frames(disturb="deadband:V=0.3") == frames(deadzone_V=0.3)
+
+
+def _x(frames):
+    return np.array([f.x * 1e-4 for f in frames])
+
+
+@pytest.mark.simavr
+@pytest.mark.toolchain
+def test_the_same_spec_does_the_same_in_simulate_the_sim_rig_and_fil(elf):
+    """One spec, three loops: a kick at 1 s, a push from 2 s, a dropout at 4 s. Each run
+    minus its own undisturbed run:
+
+    * the kick's peak excursion: the two rigs within the agreement bound of each other;
+      simulate() within 20 % of them (its loop has neither the rigs' one-period PING delay
+      nor the 0.83 ms actuation delay, so it is better damped; 10-16 % measured);
+    * the push's offset: A·sin θ + a = 0 and u = 0 at rest give Δx = K₂·asin(a/A)/K₀, which
+      all three hold to the PWM's dead band, ±½ count/K₀ (1.7 mm), averaged over 0.5 s;
+    * the dropout trips the ball-lost stop at the first period at or after 4.005 s in
+      simulate(), one period later on the rigs (they use an echo one period late).
+    """
+    K, nbar = fil.default_gains()
+    spec = "kick:t=1,dv=0.05;push:t=2,a=0.2,dur=1.5;dropout:t=4.005,dur=0.02"
+    s0 = simulate.simulate(K, nbar, reference=0.05, duration_s=4.5, blocks=RIG_BLOCKS)
+    s1 = simulate.simulate(K, nbar, reference=0.05, duration_s=4.5, blocks=RIG_BLOCKS,
+                           disturb=spec)
+    a0, b0, _ = fidelity.transcripts(K, nbar, seconds=4.5, elf=elf)
+    a1, b1, _ = fidelity.transcripts(K, nbar, seconds=4.5, disturb=spec, elf=elf)
+    bound = fidelity.agreement_bound(K)
+    t = np.arange(400) * T_RIG
+    runs = {"simulate": s1.x[:400] - s0.x[:400], "sim rig": _x(a1)[:400] - _x(a0)[:400],
+            "fil": _x(b1)[:400] - _x(b0)[:400]}
+    kick, push = (t >= 1.0) & (t < 2.0), (t >= 3.0) & (t < 3.5)
+    peak = {k: d[kick].max() for k, d in runs.items()}
+    offset = {k: d[push].mean() for k, d in runs.items()}
+    A = simulate.plant_coefficients()["a"]
+    want = K[2] * math.asin(0.2 / A) / K[0]
+    print("\nkick peak (mm):", {k: round(1e3 * float(v), 2) for k, v in peak.items()},
+          "\npush offset (mm):", {k: round(1e3 * float(v), 2) for k, v in offset.items()},
+          f"(formula {1e3 * want:.2f})")
+    for d in runs.values():
+        assert np.abs(d[t < 1.0]).max() < 1e-12               # the same run until the kick
+    assert abs(peak["sim rig"] - peak["fil"]) <= bound.x_m
+    for k in ("sim rig", "fil"):
+        assert abs(peak["simulate"] - peak[k]) <= 0.2 * peak[k]
+    for v in offset.values():
+        assert abs(v - want) <= 0.5 * (12 / 255) / K[0]
+    assert (4.01, "fault", "BALL") in [(round(t_, 3), n, w) for t_, n, w in s1.events]
+    for frames in (a1, b1):                                  # ARMED frames: the last is 4.01
+        assert len(frames) == 402 and not (frames[-1].flags & int(P.FAULT_FLAGS))
+
+
+@pytest.mark.simavr
+@pytest.mark.toolchain
+def test_a_burst_is_the_same_noise_on_both_rigs(elf):
+    """The PING of period k measures x + the schedule's noise of period k, on either rig, to
+    the echo's rounding (½ µs simulated, 1.5 µs by the firmware's timer) and the frame's
+    0.1 mm."""
+    K, nbar = fil.default_gains()
+    spec = "burst:t=0.2,dur=0.5,sigma=0.002;seed=9"
+    sched = D.Disturbances.parse(spec).schedule()
+    noise = np.array([sched.ping(k)[1] for k in range(100)])
+    res = 0.172212e-3
+    # the simulated rig: record the plant's x at each period
+    rig = SimRig(noise_x_m=0, noise_theta_rad=0, disturb=spec, actuation_us=830)
+    rig.power_on()
+    rig.receive(("\n".join([P.gains_line(K), P.nbar_line(nbar), P.ref_line(0.05), "LIM TH 1.5",
+                            "LIM WDG 10000", "MODE CL", P.tel_line(1), "START"]) + "\n").encode())
+    xs, out = [], bytearray()
+    for _ in range(100):
+        xs.append(rig.plant.state[0])
+        rig.advance(step_us=900)
+        out += rig.take()
+    frames = [P.Frame.decode(ln + b"\n") for ln in bytes(out).split(b"\n") if ln.startswith(b"T")]
+    xm = np.array([f.xm * 1e-4 for f in frames])[1:100]      # frame k: x of period k - 1
+    err = xm - (np.array(xs[:99]) + noise[:99])
+    assert np.abs(err).max() <= 0.5 * res + 0.5e-4 + 1e-9
+    assert np.count_nonzero(noise) == 50
+    # firmware in the loop: the plant's x at each trigger, from its history
+    _, b, fr = fidelity.transcripts(K, nbar, seconds=1.2, disturb=spec, elf=elf)
+    h = fr.history()
+    steps = [c for c, (_, f) in zip(fr.frame_steps, fr.frames) if f.flags & int(P.Flag.ARMED)]
+    at = np.searchsorted(h["t"], np.array(steps[:99]) / fr.harness.freq_hz)
+    xm = np.array([f.xm * 1e-4 for f in b[1:100]])
+    err = xm - (h["x"][at] + noise[:99])
+    assert np.mean(np.abs(err) <= 1.5 * res + 0.5e-4) >= 0.95, np.abs(err).max()
+
+
+@pytest.mark.simavr
+@pytest.mark.toolchain
+def test_drift_and_deadband_do_the_same_in_all_three(elf):
+    """A 200 mV drift of the tilt sensor (100 mV/s for 2 s) reads as θ + asin(0.1); at rest
+    u = 0 gives Δx = −K₂·asin(0.1)/K₀, to the PWM's dead band. A 1.2 V deadband is more than
+    the step's first command (K₀·5 cm = 0.70 V) and what the PING's rounding adds to it
+    through the velocity filter (a 5 µs echo error: 0.14 V): the spool never moves, in any of
+    the three."""
+    K, nbar = fil.default_gains()
+    drift = "drift:t=0.5,rate=100,dur=2"
+    want = -K[2] * math.asin(0.1) / K[0]
+    s0 = simulate.simulate(K, nbar, reference=0.05, duration_s=4.0, blocks=RIG_BLOCKS)
+    s1 = simulate.simulate(K, nbar, reference=0.05, duration_s=4.0, blocks=RIG_BLOCKS,
+                           disturb=drift)
+    a0, b0, _ = fidelity.transcripts(K, nbar, seconds=4.0, elf=elf)
+    a1, b1, _ = fidelity.transcripts(K, nbar, seconds=4.0, disturb=drift, elf=elf)
+    t = np.arange(390) * T_RIG
+    late = (t >= 3.0) & (t < 3.9)
+    for name, d in (("simulate", s1.x[:390] - s0.x[:390]), ("sim rig", _x(a1)[:390] - _x(a0)[:390]),
+                    ("fil", _x(b1)[:390] - _x(b0)[:390])):
+        assert abs(d[late].mean() - want) <= 0.5 * (12 / 255) / K[0], (name, d[late].mean(), want)
+        assert np.abs(d[t < 0.5]).max() < 1e-12
+    band = "deadband:V=1.2"
+    s = simulate.simulate(K, nbar, reference=0.05, duration_s=2.0, blocks=RIG_BLOCKS, disturb=band)
+    a, b, fr = fidelity.transcripts(K, nbar, seconds=2.0, disturb=band, elf=elf)
+    assert np.all(s.control == 0) and np.abs(s.x).max() == 0
+    assert np.abs(_x(a)).max() <= 2e-4                      # the PING's rounding, no motion
+    h = fr.history()                                         # the firmware's truth (its frames
+    assert np.all(h["u"] == 0) and np.all(h["x"] == 0)       # show its timer's echo errors)
