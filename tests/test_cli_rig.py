@@ -65,6 +65,24 @@ def test_serve_with_faults_counts_them():
         proc.wait(timeout=10)
 
 
+def test_serve_with_a_disturbance_trips_at_its_run_time():
+    """``--disturb``: a PING dropout 0.3 s into the step trips the ball-lost stop then (the run
+    clock starts at the step's first frame; the rig uses the echo one period late)."""
+    proc, url = _serve("--disturb", "dropout:t=0.3,dur=0.05")
+    try:
+        with Rig.connect(url) as rig:
+            rig.set_design([13.9274, 3.2497, 0.6386, -0.0069])
+            rig.set_limits(angle_rad=1.5, watchdog_ms=10000)
+            res = rig.step_experiment(0.05, duration_s=0.6, stall_s=10.0)
+        faults = [(t, d) for t, name, d in res.events if name == "fault"]
+        assert faults and faults[0][1] == "BALL" and 0.30 <= faults[0][0] <= 0.32, res.events
+    finally:
+        proc.terminate()
+        err = proc.communicate(timeout=10)[1]
+    assert "disturbances (run clock: t = 0 at the first ARMED frame after START): " \
+           "dropout:t=0.3,dur=0.05" in err
+
+
 def test_step_json(capsys):
     assert main(["rig", "step", "--duration", "1.5", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
@@ -128,6 +146,9 @@ def test_serve_bad_tcp_port_from_the_shell_is_one_line_without_traceback():
     (["rig", "serve", "--fault", "drop=2"], "faults.drop = 2.0 is out of range"),
     (["rig", "serve", "--fault", "boom=1"], "fault 'boom=1' is not allowed"),
     (["rig", "serve", "--speedup", "0"], "--speedup = 0.0 is out of range"),
+    (["rig", "serve", "--disturb", "kick:t=1,dv=5"],
+     "disturbance kick.dv = 5.0 is out of range; allowed: -1 … 1 (m/s)"),
+    (["rig", "serve", "--disturb", "kick:dv=0.1"], "disturbance kick needs t"),
     (["rig", "step", "--poles", "a", "b", "c", "d"], "--poles"),
     (["rig", "step", "--reference", "0.7"], "REF = 0.7 is out of range"),
 ])

@@ -456,3 +456,7 @@ def test_cli_rig_serve_firmware(elf):
     r = subprocess.run([sys.executable, "-m", "bblab", "rig", "serve", "--firmware", str(elf),
                         "--fault", "drop=0.1"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--fault" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "bblab", "rig", "serve", "--firmware", str(elf),
+                        "--disturb", "burst:t=1,dur=0.5,sigma=0.5"], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2 and "disturbance burst.sigma = 0.5 is out of range" in r.stdout
