@@ -58,6 +58,14 @@ class HostDialogue:
     line (PROTOCOL.md: every line gets exactly one), and telemetry once a ``TEL n`` (n ≥ 1)
     was answered ``OK``.
 
+    Parameters
+    ----------
+    clear_on_ready : bool
+        Forget the lines asked before a ``READY``: right for lines counted when written
+        (:class:`~bblab.rig.fil_link.FilBoard`), since a reset loses what is in flight; lines
+        counted as they reach the UART (the served pty, from the harness's tap) are all
+        answered, so False there (a reset there starts a fresh dialogue instead).
+
     Examples
     --------
     >>> d = HostDialogue(); d.board(b"READY proto=1 fw=1.0.0\\n"); d.owes
@@ -66,7 +74,8 @@ class HostDialogue:
     (True, None, 1)
     """
 
-    def __init__(self):
+    def __init__(self, clear_on_ready=True):
+        self.clear_on_ready = bool(clear_on_ready)
         self.reset()
 
     def reset(self):
@@ -99,7 +108,8 @@ class HostDialogue:
                 continue
             if line.startswith(b"READY"):        # booted (or reset itself): a fresh dialogue
                 self.booting = False
-                self.asked.clear()
+                if self.clear_on_ready:
+                    self.asked.clear()
                 self.tel_n = 0
                 continue
             asked = self.asked.popleft() if self.asked else b""
@@ -222,7 +232,7 @@ class FirmwareRig:
         self._hosts = self._resets = 0
         self.host_waits = 0           # times the served loop waited for its host
         self.host_wait_s = 0.0        # wall time it waited
-        self.dialogue = HostDialogue()  # what the board owes its host, from the taps
+        self.dialogue = HostDialogue(clear_on_ready=False)  # what the board owes, from the taps
         self.harness = Harness(self.elf, pins=sketch_pins() if pins is None else pins, pty=pty,
                                tap=True, sim_tag=sim_tag, link=link)
         self._period_cycles = PERIOD_US * self.harness.freq_hz // 1_000_000
@@ -280,7 +290,7 @@ class FirmwareRig:
         self._last_rise = 0
         self._triggers = None
         self.disturb.reset()
-        self.dialogue = HostDialogue()
+        self.dialogue = HostDialogue(clear_on_ready=False)
 
     def _host_opened(self):
         """A host opened the pty, which reset the AVR (the Uno's DTR reset): serve it a fresh
@@ -356,7 +366,7 @@ class FirmwareRig:
             if r.hosts and not self._hosts:      # a host opened the pty: the AVR was reset
                 self._host_opened()
             elif r.resets != self._resets:       # a reset: its banner comes
-                self.dialogue = HostDialogue()
+                self.dialogue = HostDialogue(clear_on_ready=False)
             self._hosts, self._resets = r.hosts, r.resets
             if r.rise:
                 self._last_rise = r.rise
@@ -513,6 +523,9 @@ class FirmwareRig:
             raise ValueError(f"speedup = {speedup!r} is out of range; allowed: > 0")
         if self._thread is not None:
             return
+        from ..simulate import kernel
+
+        kernel.enabled()      # numba loads here, not in the loop's first plant step (seconds)
         self._stop.clear()
         self._thread = threading.Thread(target=self._serve, args=(speedup, bool(lockstep)),
                                         daemon=True, name="bblab-fil")
@@ -545,6 +558,8 @@ class FirmwareRig:
         while not self._stop.is_set():
             with self._lock:
                 link = self.harness.link()
+            if (link["hosts"] > 0) != (self._hosts > 0) or link["resets"] != self._resets:
+                break                            # a host came or went, or a reset: step on
             behind = link["unread"] >= HOST_AHEAD_BYTES // 4
             idle = lockstep and link["hosts"] and not (self.dialogue.owes or link["pending"])
             if not (behind or idle):
