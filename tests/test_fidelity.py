@@ -205,3 +205,36 @@ def test_served_fil_keeps_lockstep_with_a_host_3x_slower_than_real_time(elf, mon
           f"{1e3 * np.sqrt(np.mean(dx ** 2)):.2f} mm")
     assert dx.max() <= bound.x_m and np.sqrt(np.mean(dx ** 2)) <= 2 * bound.rms_x_m
     assert P.Flag.ARMED in P.Flag(int(slow.measured["flags"][-1]))
+
+
+@pytest.mark.simavr
+@pytest.mark.toolchain
+def test_served_fil_waits_for_a_slow_heartbeat_but_not_for_a_silent_host(elf):
+    """Armed with the 250 ms watchdog, a host that reads every frame but sends its heartbeat
+    only every 0.4 s of wall time: board time waits for it, so the watchdog never trips. A host
+    that stops sending trips it once the wait (WATCHDOG_GRACE_S of wall time) is over."""
+    from bblab.rig.fil_rig import WATCHDOG_GRACE_S
+
+    K, nbar = fil.default_gains()
+    setup = [P.gains_line(K), P.nbar_line(nbar), P.ref_line(0.02), "LIM TH 1.5", "MODE CL",
+             P.tel_line(1), "START"]
+    with fil.FirmwareRig(elf, record=False) as fr:
+        fr.start(speedup=1.0)
+        with serial.Serial(fr.port, P.BAUDRATE, timeout=0.05) as s:
+            time.sleep(0.3)
+            s.write(("\n".join(setup) + "\n").encode())
+            buf, t_hb, t0 = b"", time.monotonic(), time.monotonic()
+            while time.monotonic() - t0 < 2.0:            # heartbeats 0.4 s apart (wall)
+                buf += s.read(4096)
+                if time.monotonic() - t_hb > 0.4:
+                    s.write(b"HB\n")
+                    t_hb = time.monotonic()
+            frames = [P.Frame.decode(ln + b"\n") for ln in buf.split(b"\n")[:-1] if ln.startswith(b"T")]
+            assert len(frames) > 50 and not any(f.flags & int(P.Flag.WDG) for f in frames)
+            assert P.Flag.ARMED in P.Flag(frames[-1].flags)
+            buf, t0 = b"", time.monotonic()                # then silence
+            while time.monotonic() - t0 < WATCHDOG_GRACE_S + 1.5:
+                buf += s.read(4096)
+            frames = [P.Frame.decode(ln + b"\n") for ln in buf.split(b"\n")[:-1] if ln.startswith(b"T")]
+        fr.stop()
+    assert any(f.flags & int(P.Flag.WDG) for f in frames)

@@ -35,12 +35,13 @@ from ..simulate import sensors as _sensors
 from .disturbing import RigDisturbance
 from .fil_build import build_firmware, firmware_dir, sketch_pins
 from .fil_harness import STEP_US, Harness, HarnessError
-from .frame import Frame, FrameError
+from .frame import Flag, Frame, FrameError
 from .link import PERIOD_US
 from .simrig import NOISE_THETA_RAD, NOISE_X_M, rig_plant
 
 __all__ = [
     "HOST_AHEAD_BYTES",
+    "WATCHDOG_GRACE_S",
     "FirmwareRig",
     "HostDialogue",
 ]
@@ -48,6 +49,10 @@ __all__ = [
 #: Served on a pty, the loop waits while the host has this many bytes or more to read
 #: (5 frames, 50 ms of board time): a slow or paused host slows the board, never loses bytes.
 HOST_AHEAD_BYTES = 256
+#: Served in lockstep, the loop also waits, at most this long (wall s), for a host whose
+#: next message is due before the firmware's watchdog trips (LIM WDG): a slow host then does
+#: not trip it, one that has stopped talking does, after the wait.
+WATCHDOG_GRACE_S = 2.0
 _ALIGN_US = 100       # a step ends this long before the next control step is due
 _ALIGN_SLACK_US = 80  # ... give or take this much, before the next step is shortened
 
@@ -85,6 +90,7 @@ class HostDialogue:
         self._host = bytearray()              # host bytes after the last '\n'
         self._line = bytearray()              # board bytes after the last '\n'
         self.tel_n = 0
+        self.wdg_ms = 250                     # LIM WDG, as last answered OK (PROTOCOL.md)
 
     @property
     def owes(self):
@@ -116,6 +122,8 @@ class HostDialogue:
             word, _, arg = asked.partition(b" ")
             if word == b"TEL" and line == b"OK" and arg.isdigit():
                 self.tel_n = int(arg)
+            elif asked.startswith(b"LIM WDG ") and line == b"OK" and asked[8:].isdigit():
+                self.wdg_ms = int(asked[8:])
 
 
 class FirmwareRig:
@@ -230,6 +238,9 @@ class FirmwareRig:
         self._stop = threading.Event()
         self.lag_s = 0.0
         self._hosts = self._resets = 0
+        self._last_rx = 0             # cycle of the last host byte on the wire
+        self._waited_rx = -1          # the _last_rx whose silence had its watchdog wait
+        self._armed = False           # as the last frame says
         self.host_waits = 0           # times the served loop waited for its host
         self.host_wait_s = 0.0        # wall time it waited
         self.dialogue = HostDialogue(clear_on_ready=False)  # what the board owes, from the taps
@@ -298,6 +309,7 @@ class FirmwareRig:
         self.plant.reset(self.x0)
         self._restart_sensors()
         self._u = 0.0
+        self._last_rx, self._armed = self.harness.cycle, False
 
     def _noise_x(self):
         return self._noise.normal(0.0, self.noise_x_m) if self.noise_x_m else 0.0
@@ -376,6 +388,7 @@ class FirmwareRig:
             if r.rx:
                 self.disturb.host(r.rx)
                 self.dialogue.host(r.rx)
+                self._last_rx = r.cycle
             if r.tx:
                 self._take_tx(r.tx, r.cycle, tx_step or r.cycle)
                 self.dialogue.board(r.tx)
@@ -412,6 +425,7 @@ class FirmwareRig:
                     continue
                 self.frames.append((cycle, f))
                 self.frame_steps.append(line_step or cycle)
+                self._armed = bool(f.flags & int(Flag.ARMED))
                 self.disturb.frame(f.flags, self._board_s(line_step or cycle))
             else:
                 self.lines.append((cycle, line.rstrip(b"\r\n")))
@@ -541,6 +555,10 @@ class FirmwareRig:
                 if hold and self._wait_for_host(lockstep):
                     t0_sim, t0_wall = self.time_s, time.monotonic()   # board time stood still
                     continue
+                if lockstep and r.hosts and self._armed and not r.pending and self._wdg_due(r):
+                    self._wait_for_message()
+                    t0_sim, t0_wall = self.time_s, time.monotonic()
+                    continue
                 if math.isfinite(speedup):
                     ahead = (self.time_s - t0_sim) / speedup - (time.monotonic() - t0_wall)
                     if ahead > 0.002:
@@ -548,6 +566,27 @@ class FirmwareRig:
                     self.lag_s = max(self.lag_s, -ahead)
         except Exception as e:   # noqa: BLE001 - reported to the caller by stop()/error
             self.error = e
+
+    def _wdg_due(self, r):
+        """Whether the watchdog would trip within the next 15 ms of board time (and this
+        silence has not had its wait yet)."""
+        f = self.harness.freq_hz
+        return (self._waited_rx != self._last_rx
+                and (r.cycle - self._last_rx) / f >= self.dialogue.wdg_ms * 1e-3 - 0.015)
+
+    def _wait_for_message(self):
+        """Hold board time for a slow host's next message, up to :data:`WATCHDOG_GRACE_S`
+        (once per silence: a host that stays silent then trips the watchdog, as on the rig)."""
+        t0 = time.monotonic()
+        self.host_waits += 1
+        self._waited_rx = self._last_rx
+        while not self._stop.is_set() and time.monotonic() - t0 < WATCHDOG_GRACE_S:
+            with self._lock:
+                link = self.harness.link()
+            if link["pending"] or not link["hosts"] or link["resets"] != self._resets:
+                break
+            time.sleep(0.0005)
+        self.host_wait_s += time.monotonic() - t0
 
     def _wait_for_host(self, lockstep):
         """Board time stands still until the host has read what was sent (down to a frame's
