@@ -10,6 +10,9 @@
   :func:`simulate` and :mod:`bblab.simulate.batch`.
 * :mod:`bblab.simulate.blocks`: saturation, PWM, deadzone, filters, friction, backlash and
   the firmware controller port; :mod:`bblab.simulate.sensors`: the tilt ADC and the PING.
+* :mod:`bblab.simulate.disturb`: disturbances and faults as data (a kick, a push, PING
+  dropout and noise bursts, tilt drift, a motor deadband), ``simulate(..., disturb=...)``; the
+  same spec drives the simulated rig and firmware in the loop.
 * :mod:`bblab.simulate.result`: :class:`SimResult`.
 * :mod:`bblab.simulate.batch`: vectorised Monte Carlo; :mod:`bblab.simulate.fit`: the
   friction/deadzone/backlash fit to the report's Fig. 8.
