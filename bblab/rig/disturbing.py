@@ -18,7 +18,7 @@ Examples
 >>> d = RigDisturbance("kick:t=0.02,dv=0.1")
 >>> d.host(b"START\\n"); d.frame(0x20, 0.5)             # the first ARMED frame: t = 0
 True
->>> d.kick(0.51), d.kick(0.52), d.run_time(0.53)
+>>> d.kick(0.51), d.kick(0.52), round(d.run_time(0.53), 6)
 (0.0, 0.1, 0.03)
 """
 

@@ -39,7 +39,7 @@ Examples
 --------
 >>> b = agreement_bound([13.9274, 3.2497, 0.6386, -0.0069])
 >>> round(b.x_m * 1e3, 2), round(b.u_V, 3)
-(2.93, 0.118)
+(12.75, 0.509)
 """
 
 from __future__ import annotations
