@@ -308,6 +308,24 @@ def test_pty_speaks_the_protocol_and_resets_on_open(elf):
         assert fr.harness.query()["resets"] == 1
 
 
+def test_each_run_has_its_own_link_and_none_makes_the_shared_one(elf, tmp_path):
+    """uart_pty_connect() would point the fixed /tmp/simavr-uart0 at every run's pty (one name
+    for all the runs on a machine); the harness wires the pty itself, and --link makes a link
+    of the run's own, gone at exit."""
+    src = (fil.firmware_dir() / "fil" / "fil_harness.c").read_text()
+    calls = [ln for ln in src.splitlines() if "uart_pty_connect(" in ln
+             and not ln.lstrip().startswith(("*", "/*", "//"))]
+    assert calls == []
+    links = [tmp_path / "a" / "uart0", tmp_path / "b" / "uart0"]
+    for ln in links:
+        ln.parent.mkdir()
+    with fil.FirmwareRig(elf, record=False, link=links[0]) as a, \
+            fil.FirmwareRig(elf, record=False, link=links[1]) as b:
+        assert a.port != b.port
+        assert [str(ln.readlink()) for ln in links] == [a.port, b.port]
+    assert not any(ln.exists() or ln.is_symlink() for ln in links)
+
+
 def test_a_host_that_pauses_loses_no_byte_of_the_pty(elf):
     """6 s of telemetry (about 32 kB) while the host reads nothing: more than the pty's kernel
     buffer and uart_pty's FIFO hold; the harness's backlog keeps it, in order."""

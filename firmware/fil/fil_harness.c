@@ -1140,9 +1140,9 @@ int main(int argc, char **argv)
 		}
 		fflush(out);
 	}
+	if (cfg.link)         /* first: uart_pty_stop() signals its thread, which may end us */
+		unlink(cfg.link);
 	if (!cfg.no_pty)
 		uart_pty_stop(&pty);
-	if (cfg.link)
-		unlink(cfg.link);
 	return 0;
 }
