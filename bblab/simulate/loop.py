@@ -98,7 +98,7 @@ def simulate(
         Disturbances and faults (:mod:`bblab.simulate.disturb`): ``"kick:t=2,dv=0.05"``,
         a push, PING dropout and noise bursts, tilt drift, a motor deadband; the same spec
         means the same on the simulated rig and in firmware in the loop. Timed items run the
-        numpy engine (no compiled kernel, about 0.1 s for a few seconds of run). It goes in
+        numpy engine (no compiled kernel: 0.04–0.2 s for 5 s of run). It goes in
         ``meta["disturb"]``.
     **block_options
         Fields of :class:`bblab.simulate.blocks.Blocks`.
