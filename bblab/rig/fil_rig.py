@@ -3,15 +3,26 @@
 
 :class:`FirmwareRig` closes the loop one step of at most 1 ms at a time:
 
-    plant state → tilt mV, PING echo µs ─► harness (AVR runs n µs) ─► PWM duty, DIR ─► volts → plant
+    plant state → tilt mV, PING echo µs ─► harness (AVR runs n µs) ─► PWM averaged over the step, DIR ─► volts → plant
+
+It is the simulated rig's loop (:class:`bblab.rig.simrig.SimRig`) with the real binary in
+place of the Python port: the same plant (:func:`bblab.rig.simrig.rig_plant`), the same
+sensor noise drawn in the same order (one draw per control period), the same
+disturbances (:mod:`bblab.rig.disturbing`). What differs is what the chip does: its PWM acts
+from the cycle the sketch writes it (the harness averages the duty over each step, so a
+duty written 0.84 ms into a period acts from then), its ADC rounds as the datasheet says, it
+times the echo with an interrupt. Steps are aligned to the control period (a step ends just
+before each control step begins), so the sensors are read at the period's start, as on the
+simulated rig.
 
 Either serve it (:meth:`~FirmwareRig.start`, then ``bblab.rig.Rig.connect(fr.port)`` on
-the pty, paced to real time), or script it deterministically (:meth:`~FirmwareRig.command`,
-:meth:`~FirmwareRig.advance`).
+the pty, paced to real time and never ahead of what the host has read), or script it
+deterministically (:meth:`~FirmwareRig.command`, :meth:`~FirmwareRig.advance`).
 """
 
 from __future__ import annotations
 
+import collections
 import math
 import threading
 import time
@@ -19,24 +30,111 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import simulate as _simulate
+from ..simulate import blocks as _blocks
 from ..simulate import sensors as _sensors
+from .disturbing import RigDisturbance
 from .fil_build import build_firmware, firmware_dir, sketch_pins
 from .fil_harness import STEP_US, Harness, HarnessError
-from .frame import Frame, FrameError
+from .frame import Flag, Frame, FrameError
+from .link import PERIOD_US
+from .simrig import NOISE_THETA_RAD, NOISE_X_M, rig_plant
 
 __all__ = [
+    "HOST_AHEAD_BYTES",
+    "WATCHDOG_GRACE_S",
     "FirmwareRig",
+    "HostDialogue",
 ]
+
+#: Served on a pty, the loop waits while the host has this many bytes or more to read
+#: (5 frames, 50 ms of board time): a slow or paused host slows the board, never loses bytes.
+HOST_AHEAD_BYTES = 256
+#: Served in lockstep, the loop also waits, at most this long (wall s), for a host whose
+#: next message is due before the firmware's watchdog trips (LIM WDG): a slow host then does
+#: not trip it, one that has stopped talking does, after the wait.
+WATCHDOG_GRACE_S = 2.0
+_ALIGN_US = 100       # a step ends this long before the next control step is due
+_ALIGN_SLACK_US = 80  # ... give or take this much, before the next step is shortened
+
+
+class HostDialogue:
+    """What a board owes its host, read from the bytes both ways (the firmware's state is
+    inside the AVR): the banner after a reset until ``READY`` arrives, one reply per host
+    line (PROTOCOL.md: every line gets exactly one), and telemetry once a ``TEL n`` (n ≥ 1)
+    was answered ``OK``.
+
+    Parameters
+    ----------
+    clear_on_ready : bool
+        Forget the lines asked before a ``READY``: right for lines counted when written
+        (:class:`~bblab.rig.fil_link.FilBoard`), since a reset loses what is in flight; lines
+        counted as they reach the UART (the served pty, from the harness's tap) are all
+        answered, so False there (a reset there starts a fresh dialogue instead).
+
+    Examples
+    --------
+    >>> d = HostDialogue(); d.board(b"READY proto=1 fw=1.0.0\\n"); d.owes
+    False
+    >>> d.host(b"TEL 1\\n"); d.owes, d.board(b"OK\\n"), d.tel_n
+    (True, None, 1)
+    """
+
+    def __init__(self, clear_on_ready=True):
+        self.clear_on_ready = bool(clear_on_ready)
+        self.reset()
+
+    def reset(self):
+        """A reset of the board: its banner is due, nothing asked, telemetry off."""
+        self.booting = True
+        self.asked = collections.deque()     # host lines not answered yet
+        self._host = bytearray()              # host bytes after the last '\n'
+        self._line = bytearray()              # board bytes after the last '\n'
+        self.tel_n = 0
+        self.wdg_ms = 250                     # LIM WDG, as last answered OK (PROTOCOL.md)
+
+    @property
+    def owes(self):
+        """Whether running on brings output the host waits for."""
+        return self.booting or bool(self.asked) or self.tel_n > 0
+
+    def host(self, data):
+        """Host bytes: each line they complete is owed a reply."""
+        self._host += data
+        *lines, rest = bytes(self._host).split(b"\n")
+        self._host = bytearray(rest)
+        self.asked.extend(line.rstrip(b"\r") for line in lines)
+
+    def board(self, data):
+        """Board bytes: the banner, replies (matched to the lines in order), frames."""
+        self._line += data
+        while (i := self._line.find(b"\n")) >= 0:
+            line = bytes(self._line[:i]).rstrip(b"\r")
+            del self._line[:i + 1]
+            if line.startswith(b"T"):
+                continue
+            if line.startswith(b"READY"):        # booted (or reset itself): a fresh dialogue
+                self.booting = False
+                if self.clear_on_ready:
+                    self.asked.clear()
+                self.tel_n = 0
+                continue
+            asked = self.asked.popleft() if self.asked else b""
+            word, _, arg = asked.partition(b" ")
+            if word == b"TEL" and line == b"OK" and arg.isdigit():
+                self.tel_n = int(arg)
+            elif asked.startswith(b"LIM WDG ") and line == b"OK" and asked[8:].isdigit():
+                self.wdg_ms = int(asked[8:])
 
 
 class FirmwareRig:
     """The rig's firmware in simavr, in lockstep with :class:`bblab.simulate.Plant`.
 
-    Every :data:`STEP_US` the plant's state becomes the sensor inputs (tilt-sensor mV from
-    :class:`bblab.simulate.sensors.TiltSensor`, PING echo µs from :class:`bblab.simulate.sensors.Ping`, none
-    once the spool is off the beam), the AVR runs that long, and the motor's PWM duty and
-    direction become the plant's voltage, ±duty/255 · ``supply_v``, held for the next step.
+    Every :data:`STEP_US` (shorter once a period, to end just before the next control step)
+    the plant's state becomes the sensor inputs (tilt-sensor mV from
+    :class:`bblab.simulate.sensors.TiltSensor`, PING echo µs from
+    :class:`bblab.simulate.sensors.Ping`, none once the spool is off the beam), the AVR runs
+    that long, and the PWM it put on the motor pins over those cycles, averaged, becomes the
+    plant's voltage for the same step, ±duty/255 · ``supply_v``.
 
     Parameters
     ----------
@@ -47,15 +145,26 @@ class FirmwareRig:
     x0 : sequence of 4 float, optional
         Initial plant state [x (m), ẋ (m/s), θ (rad), θ̇ (rad/s)]; default at rest at 0.
     plant : bblab.simulate.Plant, optional
-        Default ``Plant(params, variant)``, nonlinear.
-    params, variant
+        Default :func:`bblab.rig.simrig.rig_plant` ``(params, variant, plant_options)``, the
+        simulated rig's plant.
+    params, variant, plant_options
         For the default plant.
     tilt : bblab.simulate.sensors.TiltSensor, optional
     ping : bblab.simulate.sensors.Ping, optional
     supply_v : float
         Motor supply (V): full duty applies this voltage (the report's 12 V).
+    noise_x_m, noise_theta_rad : float
+        Sensor noise standard deviations (m, rad), as the simulated rig's (same defaults,
+        same seeded stream, one draw of each per control period in the same order).
     tilt_noise_mv : float
-        Standard deviation of Gaussian noise on the tilt-sensor output (mV), default 0.
+        More Gaussian noise on the tilt-sensor output (mV), default 0, from its own stream.
+    disturb : bblab.simulate.disturb.Disturbances or str or dict, optional
+        Disturbances and faults, as on the simulated rig (:mod:`bblab.rig.disturbing`).
+    align : bool
+        End a step just before each control step (the timing probe's period), so the sensors
+        are read at the period's start; False: fixed 1 ms steps.
+    link : str or Path, optional
+        Also make this symlink to the pty (removed at close).
     pins : dict, optional
         Harness pin options (default: the reference sketch's ``pins.h``).
     pty : bool
@@ -84,41 +193,61 @@ class FirmwareRig:
     """
 
     def __init__(self, elf=None, *, seed=0, x0=None, plant=None, params=None, variant="published",
-                 tilt=None, ping=None, supply_v=12.0, tilt_noise_mv=0.0, pins=None, pty=True,
-                 record=True, sim_tag="fil"):
+                 plant_options=None, tilt=None, ping=None, supply_v=12.0, tilt_noise_mv=0.0,
+                 noise_x_m=NOISE_X_M, noise_theta_rad=NOISE_THETA_RAD, pins=None, pty=True,
+                 record=True, sim_tag="fil", disturb=None, align=True, link=None):
         if not (math.isfinite(supply_v) and supply_v > 0):
             raise ValueError(f"supply_v = {supply_v!r} is out of range; allowed: finite and > 0 (V)")
-        if not (math.isfinite(tilt_noise_mv) and tilt_noise_mv >= 0):
-            raise ValueError(f"tilt_noise_mv = {tilt_noise_mv!r} is out of range; allowed: finite "
-                             "and >= 0 (mV)")
+        for name, v, unit in (("tilt_noise_mv", tilt_noise_mv, "mV"), ("noise_x_m", noise_x_m, "m"),
+                              ("noise_theta_rad", noise_theta_rad, "rad")):
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} = {v!r} is out of range; allowed: finite and >= 0 ({unit})")
         if elf is None:
             elf = firmware_dir() / "build" / "bblab_rig.elf"
             if not elf.exists():
                 elf = build_firmware()
         self.elf = Path(elf)
-        self.plant = plant if plant is not None else _simulate.Plant(params, variant, nonlinear=True)
+        self.variant = variant
+        if plant is None:
+            plant, self.plant_options = rig_plant(params, variant, plant_options)
+        else:
+            self.plant_options = {"plant": "given"}
+        self.plant = plant
         self.plant.reset(x0)
         self.seed, self.x0 = seed, x0
+        self.noise_x_m, self.noise_theta_rad = float(noise_x_m), float(noise_theta_rad)
+        self.disturb = RigDisturbance(disturb)
+        self.align = bool(align)
         self.tilt = tilt if tilt is not None else _sensors.TiltSensor()
         self.ping = ping if ping is not None else _sensors.Ping()
         self.supply_v = float(supply_v)
         self.tilt_noise_mv = float(tilt_noise_mv)
-        self.rng = np.random.default_rng(seed)
         self.record = bool(record)
         self.echo_override = None     # int µs: replaces the PING echo (fault injection)
         self.tilt_override_mv = None  # float mV: replaces the tilt output
         self.lines = []               # (cycle, bytes) of every non-frame line the AVR sent
-        self.frames = []              # (cycle, Frame) of every valid frame
+        self.frames = []              # (cycle, Frame) of every valid frame, as it arrived
+        self.frame_steps = []         # the cycle its control step began (the probe's rise)
         self.bad_frames = 0
         self._rxbuf = bytearray()
+        self._line_step = None        # the control step the line in _rxbuf came from
         self._hist = []
         self._u = 0.0
         self._lock = threading.RLock()
         self._thread = None
         self._stop = threading.Event()
         self.lag_s = 0.0
+        self._hosts = self._resets = 0
+        self._last_rx = 0             # cycle of the last host byte on the wire
+        self._waited_rx = -1          # the _last_rx whose silence had its watchdog wait
+        self._armed = False           # as the last frame says
+        self.host_waits = 0           # times the served loop waited for its host
+        self.host_wait_s = 0.0        # wall time it waited
+        self.dialogue = HostDialogue(clear_on_ready=False)  # what the board owes, from the taps
         self.harness = Harness(self.elf, pins=sketch_pins() if pins is None else pins, pty=pty,
-                               tap=True, sim_tag=sim_tag)
+                               tap=True, sim_tag=sim_tag, link=link)
+        self._period_cycles = PERIOD_US * self.harness.freq_hz // 1_000_000
+        self._restart_sensors()
         self.error = None
 
     # -- properties -----------------------------------------------------------------------------
@@ -152,58 +281,152 @@ class FirmwareRig:
         with self._lock:
             self.harness.reset()
             self.plant.reset(self.x0)
-            self.rng = np.random.default_rng(self.seed)
+            self._restart_sensors()
             self._u = 0.0
             self._rxbuf.clear()
             self.lines.clear()
             self.frames.clear()
+            self.frame_steps.clear()
             self._hist.clear()
             self.bad_frames = 0
 
     # -- one step ---------------------------------------------------------------------------------
+    def _restart_sensors(self):
+        """A power-on: the noise streams from the seed, as the simulated rig's, no period yet."""
+        noise_seq, _ = np.random.SeedSequence(self.seed).spawn(2)
+        self._noise = np.random.default_rng(noise_seq)
+        self.rng = np.random.default_rng(self.seed)      # tilt_noise_mv's own stream
+        self._noise_x()                                  # the simulated rig's power-on echo
+        self._draw_period()
+        self._last_rise = 0
+        self._triggers = None
+        self.disturb.reset()
+        self.dialogue = HostDialogue(clear_on_ready=False)
+
+    def _host_opened(self):
+        """A host opened the pty, which reset the AVR (the Uno's DTR reset): serve it a fresh
+        rig, plant, noise and disturbances included, so every session starts alike."""
+        self.plant.reset(self.x0)
+        self._restart_sensors()
+        self._u = 0.0
+        self._last_rx, self._armed = self.harness.cycle, False
+
+    def _noise_x(self):
+        return self._noise.normal(0.0, self.noise_x_m) if self.noise_x_m else 0.0
+
+    def _draw_period(self):
+        """The next control period's sensor noise, in the simulated rig's order: θ, then x."""
+        nth = self._noise.normal(0.0, self.noise_theta_rad) if self.noise_theta_rad else 0.0
+        self._nth, self._nx = nth, self._noise_x()
+
+    def _board_s(self, cycle=None):
+        return (self.harness.cycle if cycle is None else cycle) / self.harness.freq_hz
+
     def _sensors(self):
         s = self.plant.state
+        now = self._board_s()
         if self.tilt_override_mv is not None:
             mv = float(self.tilt_override_mv)
         else:
-            mv = 1000.0 * float(self.tilt.volts(s[2]))
+            mv = 1000.0 * float(self.tilt.volts(s[2] + self._nth))
+            mv += self.disturb.tilt_offset_mv(now)
             if self.tilt_noise_mv:
                 mv += self.tilt_noise_mv * float(self.rng.standard_normal())
         mv = min(5000.0, max(0.0, mv))
         if self.echo_override is not None:
             echo = int(self.echo_override)
+        elif self.plant.off_beam:
+            echo = 0
         else:
-            echo = 0 if self.plant.off_beam else int(self.ping.echo_us(s[0]))
+            lost, extra = self.disturb.ping(now)
+            # the time itself: the sketch's timer rounds it, as the chip does
+            echo = 0.0 if lost else float(self.ping.echo_time_us(s[0] + self._nx + extra))
         return s, mv, echo
 
+    def _step_us(self, n_us):
+        """``n_us``, or shorter so that the step ends just before the next control step."""
+        if not (self.align and self._last_rise):
+            return n_us
+        f = self.harness.freq_hz // 1_000_000
+        now = self.harness.cycle
+        due = self._last_rise + self._period_cycles
+        while due <= now:                     # a step skipped (a long command, a reset)
+            due += self._period_cycles
+        lo, hi = due - (_ALIGN_US + _ALIGN_SLACK_US) * f, due - 20 * f
+        end = now + n_us * f
+        if lo <= end <= hi or end < lo:
+            return n_us
+        m = ((due - _ALIGN_US * f - now) // f) // 10 * 10
+        return int(m) if m >= 10 else n_us
+
     def step(self, n_us=STEP_US):
-        """One lockstep step of ``n_us`` µs: sensors → AVR → motor → plant.
+        """One lockstep step of at most ``n_us`` µs: sensors → AVR → motor → plant.
 
         Returns
         -------
         HarnessStep
         """
         with self._lock:
+            n_us = self._step_us(n_us)
+            t0 = self._board_s()
             s, mv, echo = self._sensors()
             r = self.harness.step(mv, echo, n_us)
-            self._u = (-1.0 if r.reverse else 1.0) * r.duty / 255.0 * self.supply_v
-            self.plant.step(self._u, n_us * 1e-6)
+            # a line that starts in this step comes from the control step that began last
+            # before it; one that began in this step cannot have sent anything yet (the
+            # step starts just before it, and a frame waits for the step's echo)
+            tx_step = self._last_rise if (r.rise and r.rise != self._last_rise) else r.rise
+            if r.hosts and not self._hosts:      # a host opened the pty: the AVR was reset
+                self._host_opened()
+            elif r.resets != self._resets:       # a reset: its banner comes
+                self.dialogue = HostDialogue(clear_on_ready=False)
+            self._hosts, self._resets = r.hosts, r.resets
+            if r.rise:
+                self._last_rise = r.rise
+            if self._triggers is not None and r.triggers != self._triggers:
+                self._draw_period()              # this period's trigger latched: the next one
+            self._triggers = r.triggers
+            if r.rx:
+                self.disturb.host(r.rx)
+                self.dialogue.host(r.rx)
+                self._last_rx = r.cycle
             if r.tx:
-                self._take_tx(r.tx, r.cycle)
+                self._take_tx(r.tx, r.cycle, tx_step or r.cycle)
+                self.dialogue.board(r.tx)
+            u = r.volts(self.supply_v)
+            dz = self.disturb.deadband_V
+            if dz:
+                u = float(_blocks.deadzone(u, dz))
+            self._u = u
+            dv = self.disturb.kick(t0)
+            if dv:
+                self.plant.kick(dv)
+            push = self.disturb.push(t0)
+            if push:
+                self.plant.step(u, n_us * 1e-6, push=push)
+            else:                                # any plant with step(u, dt) will do
+                self.plant.step(u, n_us * 1e-6)
             if self.record:
-                self._hist.append((r.cycle, *s, mv, echo, r.duty, r.reverse, self._u))
+                self._hist.append((r.cycle, *s, mv, echo, r.duty, r.reverse, u, r.triggers))
             return r
 
-    def _take_tx(self, data, cycle):
+    def _take_tx(self, data, cycle, step=None):
+        if not self._rxbuf:
+            self._line_step = step
         self._rxbuf += data
         while (i := self._rxbuf.find(b"\n")) >= 0:
             line = bytes(self._rxbuf[:i + 1])
             del self._rxbuf[:i + 1]
+            line_step, self._line_step = self._line_step, step
             if line.startswith(b"T"):
                 try:
-                    self.frames.append((cycle, Frame.decode(line)))
+                    f = Frame.decode(line)
                 except FrameError:
                     self.bad_frames += 1
+                    continue
+                self.frames.append((cycle, f))
+                self.frame_steps.append(line_step or cycle)
+                self._armed = bool(f.flags & int(Flag.ARMED))
+                self.disturb.frame(f.flags, self._board_s(line_step or cycle))
             else:
                 self.lines.append((cycle, line.rstrip(b"\r\n")))
 
@@ -217,8 +440,10 @@ class FirmwareRig:
         """
         if self._thread is not None:
             raise RuntimeError("the rig is being served (start()); stop() it before advance()")
-        for _ in range(max(0, round(seconds * 1e6 / STEP_US))):
-            self.step()
+        f = self.harness.freq_hz // 1_000_000
+        end = self.harness.cycle + max(0, round(seconds * 1e6)) * f
+        while (left := (end - self.harness.cycle) // f) > 0:
+            self.step(min(STEP_US, left))
 
     def command(self, line, timeout_s=0.5):
         """Send one command line on the simulated wire and run until its reply (scripted use).
@@ -266,26 +491,41 @@ class FirmwareRig:
         dict
             ``t`` (s, end of step), ``x`` (m), ``x_dot`` (m/s), ``theta`` (rad),
             ``theta_dot`` (rad/s): the plant's true state at the start of the step;
-            ``tilt_mv``, ``echo_us``: the sensor inputs; ``duty``, ``reverse``, ``u`` (V):
-            the motor output at the end of the step.
+            ``tilt_mv``, ``echo_us``: the sensor inputs (the echo to the cycle, as the PING
+            gives it; it answers the step's trigger, if one comes); ``duty``, ``reverse``: the
+            PWM at the end of the step; ``u`` (V): the voltage the plant got over the step (the
+            PWM averaged, less a deadband); ``triggers``: PING triggers so far.
         """
         with self._lock:
-            h = np.array(self._hist, dtype=float).reshape(-1, 10)
-        names = ("t", "x", "x_dot", "theta", "theta_dot", "tilt_mv", "echo_us", "duty", "reverse", "u")
+            h = np.array(self._hist, dtype=float).reshape(-1, 11)
+        names = ("t", "x", "x_dot", "theta", "theta_dot", "tilt_mv", "echo_us", "duty", "reverse",
+                 "u", "triggers")
         out = {name: h[:, i].copy() for i, name in enumerate(names)}
         out["t"] /= self.harness.freq_hz
         return out
 
     # -- serving ----------------------------------------------------------------------------------
-    def start(self, speedup=None):
+    def start(self, speedup=None, lockstep=True):
         """Serve: run the loop on a background thread, paced to ``speedup`` × real time.
 
         Parameters
         ----------
         speedup : float, optional
-            Simulated seconds per wall-clock second; None = 1 (real time, as the hardware,
-            so a host's timing and the firmware watchdog mean what they mean on the rig);
-            ``math.inf`` = unpaced, as fast as simavr runs.
+            Simulated seconds per wall-clock second at most; None = 1 (real time, as the
+            hardware, so a host's timing and the firmware watchdog mean what they mean on
+            the rig); ``math.inf`` = unpaced, as fast as simavr runs. In either case the board
+            never runs more than :data:`HOST_AHEAD_BYTES` of output ahead of its host: a host
+            that reads slowly, or pauses, slows or stops board time, so it loses no byte and
+            the watchdog does not trip for it.
+        lockstep : bool
+            While a host has the pty open, run only while the board owes it output (its
+            banner, a reply, telemetry) or its bytes wait for the wire, as
+            ``Rig.connect("fil")`` does in-process: board time then does not pass while the
+            host thinks between commands, so a session gives the same result however slow
+            the host (to the few µs at which its heartbeats land). False: board time runs on
+            regardless (still never ahead of what the host has read). A host opening the pty
+            resets the AVR (the Uno's DTR reset) and, served, the plant, the noise and the
+            disturbances too, so every session starts alike.
 
         Raises
         ------
@@ -297,16 +537,28 @@ class FirmwareRig:
             raise ValueError(f"speedup = {speedup!r} is out of range; allowed: > 0")
         if self._thread is not None:
             return
+        from ..simulate import kernel
+
+        kernel.enabled()      # numba loads here, not in the loop's first plant step (seconds)
         self._stop.clear()
-        self._thread = threading.Thread(target=self._serve, args=(speedup,), daemon=True,
-                                        name="bblab-fil")
+        self._thread = threading.Thread(target=self._serve, args=(speedup, bool(lockstep)),
+                                        daemon=True, name="bblab-fil")
         self._thread.start()
 
-    def _serve(self, speedup):
+    def _serve(self, speedup, lockstep=True):
         t0_sim, t0_wall = self.time_s, time.monotonic()
         try:
             while not self._stop.is_set():
-                self.step()
+                r = self.step()
+                hold = r.unread >= HOST_AHEAD_BYTES or (
+                    lockstep and r.hosts and not (self.dialogue.owes or r.pending))
+                if hold and self._wait_for_host(lockstep):
+                    t0_sim, t0_wall = self.time_s, time.monotonic()   # board time stood still
+                    continue
+                if lockstep and r.hosts and self._armed and not r.pending and self._wdg_due(r):
+                    self._wait_for_message()
+                    t0_sim, t0_wall = self.time_s, time.monotonic()
+                    continue
                 if math.isfinite(speedup):
                     ahead = (self.time_s - t0_sim) / speedup - (time.monotonic() - t0_wall)
                     if ahead > 0.002:
@@ -314,6 +566,46 @@ class FirmwareRig:
                     self.lag_s = max(self.lag_s, -ahead)
         except Exception as e:   # noqa: BLE001 - reported to the caller by stop()/error
             self.error = e
+
+    def _wdg_due(self, r):
+        """Whether the watchdog would trip within the next 15 ms of board time (and this
+        silence has not had its wait yet)."""
+        f = self.harness.freq_hz
+        return (self._waited_rx != self._last_rx
+                and (r.cycle - self._last_rx) / f >= self.dialogue.wdg_ms * 1e-3 - 0.015)
+
+    def _wait_for_message(self):
+        """Hold board time for a slow host's next message, up to :data:`WATCHDOG_GRACE_S`
+        (once per silence: a host that stays silent then trips the watchdog, as on the rig)."""
+        t0 = time.monotonic()
+        self.host_waits += 1
+        self._waited_rx = self._last_rx
+        while not self._stop.is_set() and time.monotonic() - t0 < WATCHDOG_GRACE_S:
+            with self._lock:
+                link = self.harness.link()
+            if link["pending"] or not link["hosts"] or link["resets"] != self._resets:
+                break
+            time.sleep(0.0005)
+        self.host_wait_s += time.monotonic() - t0
+
+    def _wait_for_host(self, lockstep):
+        """Board time stands still until the host has read what was sent (down to a frame's
+        worth) and, in lockstep, until the board owes it something or it wrote. Returns
+        whether it waited."""
+        t0 = time.monotonic()
+        self.host_waits += 1
+        while not self._stop.is_set():
+            with self._lock:
+                link = self.harness.link()
+            if (link["hosts"] > 0) != (self._hosts > 0) or link["resets"] != self._resets:
+                break                            # a host came or went, or a reset: step on
+            behind = link["unread"] >= HOST_AHEAD_BYTES // 4
+            idle = lockstep and link["hosts"] and not (self.dialogue.owes or link["pending"])
+            if not (behind or idle):
+                break
+            time.sleep(0.0005)
+        self.host_wait_s += time.monotonic() - t0
+        return True
 
     def stop(self):
         """Stop serving (the harness keeps its state); re-raise an error of the loop."""

@@ -115,19 +115,25 @@ class TiltSensor:
         """
         return self.offset_V + self.sensitivity_V_per_g * np.sin(theta_rad)
 
-    def counts(self, theta_rad):
+    def counts(self, theta_rad, offset_V=0.0):
         """ADC reading at angle ``theta_rad``: clip(round(V/vref·(2^bits − 1)), 0, 2^bits − 1).
 
         Parameters
         ----------
         theta_rad : float or array_like
             Beam angle (rad).
+        offset_V : float or array_like
+            A drift of the sensor's output added to V (V), e.g. a disturbance's
+            :class:`bblab.simulate.disturb.Drift`.
 
         Returns
         -------
         int or numpy.ndarray of int64
         """
-        c = _round_half_up(self.volts(theta_rad) / self.vref_V * self.full_scale)
+        v = self.volts(theta_rad)
+        if np.any(offset_V):
+            v = v + offset_V
+        c = _round_half_up(v / self.vref_V * self.full_scale)
         return _int_out(np.clip(c, 0, self.full_scale))
 
     def angle(self, counts):
@@ -224,6 +230,22 @@ class Ping:
         us = _round_half_up(2.0 * d / self.speed_of_sound_m_s * 1e6)
         ok = (d >= self.min_range_m) & (d <= self.max_range_m)
         return _int_out(np.where(ok, us, 0))
+
+    def echo_time_us(self, x_m):
+        """The round-trip time itself (µs, not rounded) for position ``x_m``; 0 means no echo.
+
+        What the PING puts on its line; the firmware's timer rounds it (firmware in the loop
+        hands this to the simulated chip).
+
+        Examples
+        --------
+        >>> round(Ping().echo_time_us(0.0), 3)
+        2903.398
+        """
+        d = np.asarray(x_m, dtype=float) + self.ping_to_center_m
+        us = 2.0 * d / self.speed_of_sound_m_s * 1e6
+        ok = (d >= self.min_range_m) & (d <= self.max_range_m)
+        return _float_out(np.where(ok, us, 0.0))
 
     def position(self, echo_us):
         """Spool position (m) from an echo time: c·echo·1e-6/2 − d0.
