@@ -426,14 +426,19 @@ def test_notebook_opens_unmodified(page, name):
                     "changed:\n  " + "\n  ".join(diff[:12] or ["?"]))
 
 
+# the tuner's plot: an ipywidgets Image updated in place (or, in older versions, an <img> that an
+# Output widget replaced at every move)
+PLOT_SELECTOR = "img.widget-image, .widget-output img"
+
 MOVE_JS = """(node) => {
-  // time from the key press to the new plot: keydown (capture) -> the Output's <img> src changes
+  // time from the key press to the new plot: keydown (capture) -> the plot <img>'s src changes
   window.__t0 = null; window.__t1 = null;
-  const img0 = node.querySelector('.widget-output img').getAttribute('src');
+  const sel = '""" + PLOT_SELECTOR + """';
+  const img0 = node.querySelector(sel).getAttribute('src');
   document.addEventListener('keydown', () => { window.__t0 = performance.now(); },
                             {capture: true, once: true});
   const obs = new MutationObserver(() => {
-    const img = node.querySelector('.widget-output img');
+    const img = node.querySelector(sel);
     if (img && img.getAttribute('src') !== img0) { window.__t1 = performance.now(); obs.disconnect(); }
   });
   obs.observe(node, {subtree: true, childList: true, attributes: true, attributeFilter: ['src']});
@@ -450,7 +455,7 @@ def test_gain_tuning_sliders_redraw(page):
         sliders = cell.locator(".jupyter-widgets.widget-slider")
         sliders.nth(3).wait_for(state="visible")
         assert sliders.count() == 4, "the tuner has four sliders (σ, ω, pole 3, pole 4)"
-        image, metrics = cell.locator(".widget-output img"), cell.locator(".widget-html pre")
+        image, metrics = cell.locator(PLOT_SELECTOR).first, cell.locator(".widget-html pre")
         image.wait_for(state="visible")
         metrics.wait_for(state="visible")
         handle = sliders.nth(0).locator(".noUi-handle")   # σ: 6.00, step 0.1

@@ -185,6 +185,57 @@ def test_tuner_wires_sliders_to_the_pure_functions():
         tuning.tuner("knobs")
 
 
+def test_tuner_updates_one_figure_in_place():
+    """A slider move puts the new step into the same figure's lines (no new figure) and sends
+    the picture to the Image widget; the axes are redrawn only when a limit changes."""
+    w = tuning.tuner("poles")
+    fig, lines = w.figure.figure, list(w.figure.lines)
+    png0 = w.image.value
+    assert png0[:8] == b"\x89PNG\r\n\x1a\n"
+    for sigma in (6.1, 6.2, 6.3):
+        w.sliders["sigma"].value = sigma
+        ref = tuning.step_for_poles(sigma, 6.0)
+        assert w.figure.figure is fig and w.figure.lines == lines
+        np.testing.assert_array_equal(lines[0].get_xdata(), ref.time)
+        np.testing.assert_allclose(lines[0].get_ydata(), 100 * ref.position, rtol=1e-12)
+        np.testing.assert_allclose(lines[2].get_ydata(), ref.control, rtol=1e-12)
+    assert w.image.value != png0
+    assert w.figure.full_draws + w.figure.blits == 4
+    assert w.figure.blits >= 2          # the voltage axis keeps its limits for small moves
+    # a slow design: a longer record, so the time axis (and the whole figure) is redrawn
+    full = w.figure.full_draws
+    w.sliders["sigma"].value = 1.0
+    assert w.figure.full_draws == full + 1
+    assert w.figure.axes[0].get_xlim()[1] == pytest.approx(w.result.time[-1])
+
+
+def test_tuner_figure_shows_an_unstable_loop():
+    w = tuning.tuner("gains")
+    w.sliders["K2"].value = -1.0         # unstable: the traces run away; the plot still draws
+    assert not w.verdict.stable
+    assert w.image.value[:4] == b"\x89PNG"
+    lo, hi = w.figure.axes[-1].get_ylim()
+    assert np.isfinite(lo) and np.isfinite(hi)
+
+
+def test_step_functions_run_single_threaded(monkeypatch):
+    """The slider's linear algebra runs with BLAS on one thread (issue 12: with the default
+    threads a 5x5 expm waited milliseconds for threads on a busy machine)."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    seen = []
+    real = tuning._linear_step
+
+    def spy(*args):
+        seen.append({i["num_threads"] for i in threadpoolctl.threadpool_info()
+                     if i["user_api"] == "blas"})
+        return real(*args)
+
+    monkeypatch.setattr(tuning, "_linear_step", spy)
+    tuning.step_for_poles(6, 6)
+    tuning.step_for_gains(K2_REPORT)
+    assert seen and all(s == {1} for s in seen)
+
+
 def test_assess_matches_an_independent_sampled_step():
     """Ideal 100 Hz loop: the nominal run equals python-control's ZOH closed loop."""
     K = tuning.step_for_poles(6, 6).K

@@ -40,6 +40,7 @@ import scipy.linalg
 from .. import design as _design
 from .. import model as _model
 from ..core.metrics import StepMetrics
+from ..design.placement import single_threaded
 from .robustness import Assessment, RobustnessMap, assess, robustness_map
 from .stepspecs import (
     DESIGN_SPECS,
@@ -51,6 +52,7 @@ from .stepspecs import (
     draw_error_band,
     draw_spec_bands,
 )
+from .tuner import tuner
 
 __all__ = [
     "DESIGN_SPECS",
@@ -71,6 +73,7 @@ __all__ = [
     "judged_step",
     "robustness_map",
     "step_for_gains",
+    "step_axes",
     "step_for_poles",
     "step_on_grid",
     "tuner",
@@ -128,6 +131,18 @@ class TuningStep:
         """All closed-loop poles in the open left half plane."""
         return bool(np.all(self.poles.real < 0))
 
+    def traces(self, error=True):
+        """What :meth:`plot` draws: x (cm), the error x − r (% of the step; left out when
+        ``error`` is False) and u (V), each against :attr:`time`.
+
+        Returns
+        -------
+        list of numpy.ndarray
+        """
+        with np.errstate(invalid="ignore", over="ignore"):
+            err = [100 * (self.position - self.reference) / self.reference] if error else []
+        return [self.position * 100, *err, self.control]
+
     def plot(self, axes=None, specs=None):
         """Position (cm) with the spec bands, the error zoomed onto the ±2 % band, and the
         control effort (V), against time.
@@ -151,24 +166,65 @@ class TuningStep:
             _, axes = plt.subplots(3, 1, sharex=True, figsize=(7, 6.5),
                                    height_ratios=(2, 1.3, 1))
         axes = list(axes)
-        ax, axu = axes[0], axes[-1]
-        draw_spec_bands(ax, self.reference * 100, specs, self.time[-1])
-        ax.plot(self.time, self.position * 100, color="C0", label="x")
-        ax.set_ylabel("spool position x (cm)")
-        lim = 2.5 * abs(self.reference) * 100
-        ax.set_ylim(-0.2 * lim, lim)
-        ax.legend(loc="lower right", fontsize="small")
-        if len(axes) == 3:
-            draw_error_band(axes[1], specs, self.time[-1])
-            with np.errstate(invalid="ignore"):
-                axes[1].plot(self.time, 100 * (self.position - self.reference) / self.reference,
-                             color="C0")
-        axu.plot(self.time, self.control, color="C1")
-        axu.set_ylabel("motor voltage u (V)")
-        axu.set_xlabel("time (s)")
-        for a in axes:
-            a.grid(True, alpha=0.3)
+        lines = step_axes(axes, self.reference, specs, self.time[-1])
+        for line, y in zip(lines, self.traces(len(axes) == 3)):
+            line.set_data(self.time, y)
+        for a in axes:   # the time axis and the voltage follow the data (the others are fixed)
+            a.relim()
+            a.autoscale_view()
         return np.asarray(axes)
+
+
+def step_axes(axes, reference, specs, t_end):
+    """Draw the fixed part of a tuning step's figure and return its empty lines.
+
+    The position axis (cm) gets the spec bands and a fixed height (2.5 steps); with three axes
+    the middle one is the error zoomed onto the ±2 % band; the last is the motor voltage (V).
+    :meth:`TuningStep.plot` fills the lines once; the tuner's figure
+    (:mod:`bblab.teach.tuner`) replaces their data at every slider move.
+
+    Parameters
+    ----------
+    axes : sequence of three (or two) matplotlib Axes
+    reference : float
+        Step size (m).
+    specs : Specs
+    t_end : float
+        End of the spec bands (s); the time axis is left to the caller.
+
+    Returns
+    -------
+    list of matplotlib.lines.Line2D
+        The position line, the error line (three axes only) and the voltage line, empty.
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> import matplotlib.pyplot as plt
+    >>> _, axes = plt.subplots(3, 1)
+    >>> [len(line.get_xdata()) for line in step_axes(axes, 0.05, REPORT_SPECS, 3.0)]
+    [0, 0, 0]
+    >>> plt.close("all")
+    """
+    axes = list(axes)
+    ax, axu = axes[0], axes[-1]
+    draw_spec_bands(ax, reference * 100, specs, t_end)
+    (line_x,) = ax.plot([], [], color="C0", label="x")
+    ax.set_ylabel("spool position x (cm)")
+    lim = 2.5 * abs(reference) * 100
+    ax.set_ylim(-0.2 * lim, lim)
+    ax.legend(loc="lower right", fontsize="small")
+    lines = [line_x]
+    if len(axes) == 3:
+        draw_error_band(axes[1], specs, t_end)
+        lines += axes[1].plot([], [], color="C0")
+    lines += axu.plot([], [], color="C1")
+    axu.set_ylabel("motor voltage u (V)")
+    axu.set_xlabel("time (s)")
+    for a in axes:
+        a.grid(True, alpha=0.3)
+    return lines
 
 
 def _time_grid(horizon_s, samples):
@@ -407,6 +463,11 @@ def step_for_gains(K, Nbar=None, *, sys=None, amplitude=0.05, horizon_s=None, sa
         raise ValueError(f"K = {K.tolist()} is out of range; allowed: {sys.nstates} finite gains")
     if not (np.isfinite(amplitude) and amplitude != 0):
         raise ValueError(f"amplitude = {amplitude!r} is out of range; allowed: finite and non-zero (m)")
+    with single_threaded():   # 4x4 and 5x5 matrices: BLAS threads only wait (issue 12)
+        return _step_for_gains(sys, K, Nbar, amplitude, horizon_s, samples, band, dt_s)
+
+
+def _step_for_gains(sys, K, Nbar, amplitude, horizon_s, samples, band, dt_s):
     poles = np.linalg.eigvals(sys.A - sys.B @ K[None, :])
     if Nbar is None:
         try:
@@ -458,9 +519,10 @@ def step_for_poles(sigma, omega, *, fast=FAST_POLES, sys=None, amplitude=0.05, h
     (3.74, 0.77)
     """
     sys = _check_plant(sys)
-    fb = _design.place(sys, dominant_poles(sigma, omega, fast))
-    return step_for_gains(fb.K, fb.Nbar, sys=sys, amplitude=amplitude, horizon_s=horizon_s,
-                          samples=samples, band=band, dt_s=dt_s)
+    with single_threaded():
+        fb = _design.place(sys, dominant_poles(sigma, omega, fast))
+        return step_for_gains(fb.K, fb.Nbar, sys=sys, amplitude=amplitude, horizon_s=horizon_s,
+                              samples=samples, band=band, dt_s=dt_s)
 
 
 def evaluate_specs(result, specs=None):
@@ -519,132 +581,3 @@ def evaluate_specs(result, specs=None):
         horizon_s=horizon,
         meets_control=bool(lim is None or (np.isfinite(peak_u) and peak_u <= lim)),
     )
-
-
-# --- the widget ------------------------------------------------------------------------------
-
-
-def tuner(mode="poles", *, sys=None, specs=None, amplitude=0.05, horizon_s=None,
-          continuous_update=False):
-    """An ipywidgets tuner: sliders for the dominant poles or for K, a live step with the
-    spec bands, the metrics and the pass/fail verdict.
-
-    The sliders call :func:`step_for_poles` (or :func:`step_for_gains`) and
-    :func:`evaluate_specs`; nothing is computed here that a headless cell cannot call.
-
-    Parameters
-    ----------
-    mode : {"poles", "gains"}
-        Sliders for σ, ω and the two fast poles, or for the four entries of K.
-    sys : control.StateSpace, optional
-        Continuous plant (default ``bblab.model.linear()``).
-    specs : Specs, optional
-        Default :data:`REPORT_SPECS`.
-    amplitude : float
-        Step size (m).
-    horizon_s : float, optional
-        Length of the plotted response (s); default: it follows the design (see
-        :func:`step_for_gains`).
-    continuous_update : bool
-        Recompute while a slider is dragged (True) or on release (False).
-
-    Returns
-    -------
-    ipywidgets.VBox
-        The widget; its ``.sliders`` (dict name → slider), ``.verdict`` (the current
-        :class:`SpecVerdict`), ``.result`` (the current :class:`TuningStep`) and
-        ``.update()`` are there for scripting and tests.
-
-    Raises
-    ------
-    ValueError
-        An unknown mode.
-
-    Examples
-    --------
-    >>> w = tuner("gains")
-    >>> sorted(w.sliders)
-    ['K0', 'K1', 'K2', 'K3']
-    >>> w.sliders["K2"].value = 5.0
-    >>> w.verdict.passed
-    False
-    """
-    import ipywidgets as widgets
-
-    if mode not in ("poles", "gains"):
-        raise ValueError(f"mode = {mode!r} is not allowed; allowed: ['poles', 'gains']")
-    sys = _check_plant(sys)
-    specs = REPORT_SPECS if specs is None else specs
-    style = {"description_width": "9em"}
-    layout = widgets.Layout(width="30em")
-
-    def slider(desc, value, lo, hi, step, fmt=".2f"):
-        return widgets.FloatSlider(value=value, min=lo, max=hi, step=step, description=desc,
-                                   readout_format=fmt, continuous_update=continuous_update,
-                                   style=style, layout=layout)
-
-    base = _design.place(sys, dominant_poles(6.0, 6.0))
-    if mode == "poles":
-        sliders = {
-            "sigma": slider("σ (1/s)", 6.0, 0.5, 20.0, 0.1),
-            "omega": slider("ω (rad/s)", 6.0, 0.0, 20.0, 0.1),
-            "p3": slider("pole 3 (1/s)", FAST_POLES[0], -100.0, -1.0, 1.0, ".0f"),
-            "p4": slider("pole 4 (1/s)", FAST_POLES[1], -150.0, -1.0, 1.0, ".0f"),
-        }
-    else:
-        K = base.K
-        sliders = {
-            "K0": slider("K₀ (V/m)", round(K[0], 3), 0.0, 40.0, 0.01, ".3f"),
-            "K1": slider("K₁ (V s/m)", round(K[1], 3), 0.0, 10.0, 0.01, ".3f"),
-            "K2": slider("K₂ (V/rad)", round(K[2], 4), -1.0, 6.0, 0.001, ".4f"),
-            "K3": slider("K₃ (V s/rad)", round(K[3], 4), -0.05, 0.05, 0.0001, ".4f"),
-        }
-    text = widgets.HTML()
-    out = widgets.Output()
-    box = widgets.VBox([widgets.HBox([widgets.VBox(list(sliders.values())), text]), out])
-
-    def compute():
-        v = {k: s.value for k, s in sliders.items()}
-        if mode == "poles":
-            return step_for_poles(v["sigma"], v["omega"], fast=(v["p3"], v["p4"]), sys=sys,
-                                  amplitude=amplitude, horizon_s=horizon_s)
-        return step_for_gains([v["K0"], v["K1"], v["K2"], v["K3"]], sys=sys, amplitude=amplitude,
-                              horizon_s=horizon_s)
-
-    def update(*_):
-        try:
-            res = compute()
-        except ValueError as e:  # e.g. a pole set place() refuses
-            text.value = f"<pre>{e}</pre>"
-            return
-        verdict = evaluate_specs(res, specs)
-        box.result, box.verdict = res, verdict
-        k = ", ".join(f"{g:.4g}" for g in res.K)
-        text.value = f"<pre>K = [{k}]\nNbar = {res.Nbar:.4g} V/m\n\n{verdict.summary()}</pre>"
-        _redraw(out, res, specs)
-
-    for s in sliders.values():
-        s.observe(update, names="value")
-    box.sliders, box.update = sliders, update
-    update()
-    return box
-
-
-def _redraw(out, res, specs):
-    """Draw the step into an Output widget (inline backends need a fresh figure each time)."""
-    import matplotlib.pyplot as plt
-
-    try:
-        from IPython import get_ipython
-        from IPython.display import clear_output, display
-    except ImportError:  # pragma: no cover - ipywidgets depends on IPython
-        return
-    if get_ipython() is None:
-        return  # headless (a script or a test): nothing to show
-    with out:
-        clear_output(wait=True)
-        fig, axes = plt.subplots(3, 1, sharex=True, figsize=(7, 6), height_ratios=(2, 1.3, 1))
-        res.plot(axes, specs)
-        fig.tight_layout()
-        display(fig)
-        plt.close(fig)
