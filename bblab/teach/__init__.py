@@ -2,9 +2,10 @@
 """The teaching layer, on top of model, design, simulation and identification.
 
 * :mod:`bblab.teach.plots`: drawings with units (the rig, responses, fits, pole maps).
-* :mod:`bblab.teach.tuning`: ipywidgets gain tuning; built on :mod:`bblab.teach.stepspecs`
+* :mod:`bblab.teach.tuning`: gain tuning; built on :mod:`bblab.teach.stepspecs`
   (the report's specs, verdicts, spec bands) and :mod:`bblab.teach.robustness`
-  (robustness maps, assessing a design under parameter spread).
+  (robustness maps, assessing a design under parameter spread); its ipywidgets tuner is
+  :mod:`bblab.teach.tuner`.
 * :mod:`bblab.teach.classical`: the classical route of notebook 04 (an inner angle loop, a lead
   compensator and a prefilter on the position).
 * :mod:`bblab.teach.score`: a design scored on what it does, with partial credit per spec
@@ -19,7 +20,7 @@ from __future__ import annotations
 
 import importlib
 
-__all__ = ["check", "classical", "plots", "robustness", "score", "stepspecs", "tuning"]
+__all__ = ["check", "classical", "plots", "robustness", "score", "stepspecs", "tuner", "tuning"]
 
 
 def __getattr__(name):

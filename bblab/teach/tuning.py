@@ -8,16 +8,22 @@ design that met the specs in simulation did not work and the angle gain went fro
 headlessly:
 
 * :func:`step_for_poles` and :func:`step_for_gains`: the linear closed-loop step (with
-  Nbar) on a uniform grid and its metrics, in about a millisecond, so a slider feels
-  live. The grid values are exact to rounding (:func:`step_on_grid`: matrix exponentials of the
-  loop with the step appended to its state).
+  Nbar) on a uniform grid and its metrics, in 1–3 ms with the verdict (median 2.7 ms per
+  slider move on a loaded 2-core machine, ``benchmarks/bench_slider.py``), so a slider feels
+  live, with the process's default BLAS threading: they run their small matrices on one BLAS
+  thread (:func:`bblab.design.placement.single_threaded`); on BLAS's threads, one per core,
+  the same call took 42 ms there. The grid values are exact to rounding (:func:`step_on_grid`: matrix
+  exponentials of the loop with the step appended to its state).
 * **Only true numbers.** The metrics are judged against the loop's true final value (its DC
   gain, not the last sample of the record), on a record long enough for the slowest closed-loop
   pole to die out (10/σ). By default the plotted record follows the design (at least 3 s, and
   1.5 times the settling time); a record that ends before the response settles says so
   ("did not settle within T s") instead of showing a settling time.
 * :func:`evaluate_specs`: the pass/fail verdict against :data:`REPORT_SPECS`.
-* :func:`tuner`: a thin ipywidgets face that wires sliders to the functions above.
+* :func:`tuner`: a thin ipywidgets face that wires sliders to the functions above
+  (:mod:`bblab.teach.tuner`); its plot is one figure updated in place, about 20 ms per move
+  in the kernel; from slider to redrawn plot in the browser 60–140 ms (``tests/test_browser.py``;
+  340–440 ms when a new figure was made at every move).
 
 The specs, the pole template and the verdict object live in :mod:`bblab.teach.stepspecs`; the
 Monte-Carlo robustness map and :func:`assess` in :mod:`bblab.teach.robustness`. Both are
@@ -350,8 +356,8 @@ def step_on_grid(A, B, C, D, t, amplitude):
     (ż = [[A, B], [0, 0]] z) makes the response the free motion of one linear system, which is
     computed with matrix exponentials: ``expm`` at the grid step for 256 points, then blocks of
     256 points at a time. This is exact at the grid points to rounding (about 1e-13 relative,
-    where a transfer-function filter loses digits on a fine grid) and takes about a millisecond
-    for 3000 points.
+    where a transfer-function filter loses digits on a fine grid) and takes about 0.4 ms for
+    3000 points with BLAS on one thread (the step functions run it so).
 
     Parameters
     ----------
