@@ -6,7 +6,8 @@ wall time. Targets:
 
 * ``bblab model --json`` <= 1.2x ``python -c "import control"``;
 * ``import bblab`` <= 1.5x ``import numpy, scipy.linalg, control``;
-* ``import bblab.model``: as light as python-control allows (printed against ``import control``).
+* ``import bblab.model``: printed against ``import control`` (the model layer imports
+  python-control only when a ``control`` object is asked for, e.g. ``model.linear()``).
 
 Run: ``python benchmarks/bench_imports.py [--rounds 7] [--json]``; exit code 1 when a target
 is missed. ``bblab model --json`` is run as the console script does

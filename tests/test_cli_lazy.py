@@ -44,8 +44,8 @@ def test_bblab_model_loads_neither_the_grader_nor_the_rig_nor_sympy():
     assert "bblab.cli.model" in mods and "bblab.model.models" in mods
     for heavy in ("bblab.cli.grade", "bblab.grading", "nbval", "nbformat", "jsonschema",
                   "bblab.cli.rig", "bblab.rig", "bblab.cli.simulate", "bblab.simulate",
-                  "sympy", "numba"):
-        assert heavy not in mods, heavy
+                  "sympy", "numba", "control", "scipy.signal", "matplotlib"):
+        assert heavy not in mods, heavy   # the JSON needs numpy only (model.matrices)
 
 
 @pytest.mark.parametrize("argv", [[], ["--help"], ["nonsense"]])

@@ -121,3 +121,11 @@ def test_controllability_observability_full_rank():
     sys = model.linear()
     assert np.linalg.matrix_rank(control.ctrb(sys.A, sys.B)) == 4
     assert np.linalg.matrix_rank(control.obsv(sys.A, sys.C)) == 4
+
+
+def test_matrices_are_the_state_space_of_linear():
+    """model.matrices (numpy only, for `bblab model --json`) is linear()'s A, B, C, D."""
+    for variant in model.VARIANTS:
+        sys = model.linear(variant=variant)
+        for got, want in zip(model.matrices(variant=variant), (sys.A, sys.B, sys.C, sys.D)):
+            np.testing.assert_array_equal(got, want)

@@ -26,16 +26,8 @@ def register(sub):
     p.set_defaults(func=run)
 
 
-def finite_linear(params_set, variant):
-    """``model.linear(params_set, variant)``, refused when an entry is not finite.
-
-    Raises
-    ------
-    ValueError
-        Naming the first entry of A or B that overflowed and the parameter set.
-    """
-    sys = model.linear(params_set, variant)
-    for name, M in (("A", sys.A), ("B", sys.B)):
+def _finite(params_set, A, B):
+    for name, M in (("A", A), ("B", B)):
         bad = np.argwhere(~np.isfinite(M))
         if bad.size:
             i, j = bad[0]
@@ -44,18 +36,36 @@ def finite_linear(params_set, variant):
                 f"{params_set.name!r} is out of floating-point range); allowed: parameter "
                 "values that give a finite model"
             )
-    return sys
+
+
+def finite_linear(params_set, variant):
+    """``model.linear(params_set, variant)``, refused when an entry is not finite.
+
+    Raises
+    ------
+    ValueError
+        Naming the first entry of A or B that overflowed and the parameter set.
+    """
+    _finite(params_set, *model.matrices(params_set, variant)[:2])
+    return model.linear(params_set, variant)
 
 
 def model_json(params_set, variant):
-    """The model as a JSON-ready dict ``{"A","B","C","D","states","tf","params"}``."""
-    sys = finite_linear(params_set, variant)
-    G = model.transfer_function(params_set, variant)
+    """The model as a JSON-ready dict ``{"A","B","C","D","states","tf","params"}``.
+
+    Built from :func:`bblab.model.matrices` and :func:`bblab.model.coefficients` (numpy
+    only): the command does not import python-control.
+    """
+    A, B, C, D = model.matrices(params_set, variant)
+    _finite(params_set, A, B)
+    c = model.coefficients(params_set, variant)
     return {
         "variant": variant,
-        "A": sys.A.tolist(), "B": sys.B.tolist(), "C": sys.C.tolist(), "D": sys.D.tolist(),
+        "A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist(),
         "states": list(model.STATE_NAMES),
-        "tf": {"num": [float(v) for v in G.num[0][0]], "den": [float(v) for v in G.den[0][0]]},
+        # X(s)/V(s) = a·b / (s³ (s + p)), as model.transfer_function
+        "tf": {"num": [float(c.rolling_gain * c.input_gain)],
+               "den": [1.0, float(c.motor_pole), 0.0, 0.0, 0.0]},
         "params": params_set.to_dict(),
     }
 

@@ -5,8 +5,8 @@
   validation naming field, value and range, the App. 3 formulas, datasheet conversions.
 * :mod:`bblab.model.derive`: sympy: Newton–Euler (App. 1), Lagrange on a rotating beam,
   the DC motor (App. 2), the combined model. Imported on first use (sympy is slow to import).
-* :mod:`bblab.model.models`: :func:`linear` (``control.StateSpace``),
-  :func:`transfer_function`, :func:`coefficients`, :func:`nonlinear_rhs`, :func:`eq7_printed`;
+* :mod:`bblab.model.models`: :func:`linear` (``control.StateSpace``), :func:`matrices` (its
+  A, B, C, D as numpy arrays), :func:`transfer_function`, :func:`coefficients`, :func:`nonlinear_rhs`, :func:`eq7_printed`;
   variants ``published`` (default, Eq. 7 as printed but for the B typo) and ``corrected``.
   Its names are re-exported here: ``bblab.model.linear()``.
 * :mod:`bblab.model.variants`: every student their own plant, a seeded variant of the
@@ -34,6 +34,7 @@ from .models import (
     coefficients,
     eq7_printed,
     linear,
+    matrices,
     nonlinear_rhs,
     transfer_function,
 )
@@ -47,6 +48,7 @@ __all__ = [
     "derive",
     "eq7_printed",
     "linear",
+    "matrices",
     "models",
     "nonlinear_rhs",
     "params",

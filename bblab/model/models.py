@@ -26,7 +26,6 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-import control
 import numpy as np
 
 from . import params as _params
@@ -37,6 +36,7 @@ __all__ = [
     "Coefficients",
     "coefficients",
     "linear",
+    "matrices",
     "transfer_function",
     "nonlinear_rhs",
     "eq7_printed",
@@ -171,6 +171,33 @@ def linear(params=None, variant="published", *, gearbox=None, parallel_axis=None
     >>> sys.state_labels
     ['x', 'x_dot', 'theta', 'theta_dot']
     """
+    import control  # here, not at import: the coefficients and the matrices need only numpy
+
+    A, B, C, D = matrices(params, variant, gearbox=gearbox, parallel_axis=parallel_axis)
+    return control.ss(A, B, C, D, states=list(STATE_NAMES), inputs=["V"], outputs=["x"],
+                      name=f"ballbeam_{variant}")
+
+
+def matrices(params=None, variant="published", *, gearbox=None, parallel_axis=None):
+    """The matrices A, B, C, D of :func:`linear` as numpy arrays (no python-control needed).
+
+    Parameters
+    ----------
+    params, variant, gearbox, parallel_axis
+        As :func:`coefficients`.
+
+    Returns
+    -------
+    A, B, C, D : numpy.ndarray
+        Shapes (4, 4), (4, 1), (1, 4), (1, 1); states ``x, x_dot, theta, theta_dot``
+        (m, m/s, rad, rad/s), input V (volts), output x (m).
+
+    Examples
+    --------
+    >>> A, B, C, D = matrices()
+    >>> [round(float(v), 4) for v in (A[1, 2], A[3, 3], B[3, 0])]
+    [1.7748, -116.0436, 3495.2887]
+    """
     c = coefficients(params, variant, gearbox=gearbox, parallel_axis=parallel_axis)
     A = np.array([[0.0, 1.0, 0.0, 0.0],
                   [0.0, 0.0, c.rolling_gain, 0.0],
@@ -178,8 +205,7 @@ def linear(params=None, variant="published", *, gearbox=None, parallel_axis=None
                   [0.0, 0.0, 0.0, -c.motor_pole]])
     B = np.array([[0.0], [0.0], [0.0], [c.input_gain]])
     C = np.array([[1.0, 0.0, 0.0, 0.0]])
-    return control.ss(A, B, C, [[0.0]], states=list(STATE_NAMES), inputs=["V"], outputs=["x"],
-                      name=f"ballbeam_{variant}")
+    return A, B, C, np.array([[0.0]])
 
 
 def transfer_function(params=None, variant="published", *, gearbox=None, parallel_axis=None):
@@ -191,6 +217,8 @@ def transfer_function(params=None, variant="published", *, gearbox=None, paralle
     >>> round(float(G.num[0][0][-1]), 1), [round(float(v), 2) for v in G.den[0][0]]
     (6203.6, [1.0, 116.04, 0.0, 0.0, 0.0])
     """
+    import control
+
     c = coefficients(params, variant, gearbox=gearbox, parallel_axis=parallel_axis)
     return control.tf([c.rolling_gain * c.input_gain], [1.0, c.motor_pole, 0.0, 0.0, 0.0],
                       inputs=["V"], outputs=["x"])
