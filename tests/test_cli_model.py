@@ -59,5 +59,18 @@ def test_diagnose_lists_every_dependency():
     r = bblab("diagnose", "--json")
     d = json.loads(r.stdout)
     assert set(d["packages"]) == {"control", "numpy", "scipy", "sympy", "matplotlib", "ipywidgets", "nbval",
-                                  "pyserial"}
+                                  "pyserial", "numba", "threadpoolctl"}
     assert all(d["packages"].values())
+
+
+def test_diagnose_lists_the_runtime_dependencies_of_pyproject():
+    import re
+    from pathlib import Path
+
+    tomllib = pytest.importorskip("tomllib")
+    data = tomllib.loads((Path(__file__).resolve().parent.parent / "pyproject.toml").read_text())
+    names = {re.match(r"\s*([A-Za-z0-9_.\-]+)", r).group(1).lower()
+             for r in data["project"]["dependencies"]}
+    from bblab.cli.diagnostics import DEPENDENCIES
+
+    assert set(DEPENDENCIES) == names

@@ -42,6 +42,9 @@ class Recorder:
     def jupyter_calls(self):
         return [c for c in self.calls if c[1:3] == ["-m", "jupyterlab"]]
 
+    def warm_calls(self):
+        return [c for c in self.calls if c[1:2] == ["-c"] and "warm()" in c[2]]
+
 
 @pytest.fixture
 def dev(tmp_path, monkeypatch):
@@ -107,7 +110,7 @@ def test_test_passes_arguments_to_the_unit_run_only(dev, monkeypatch):
 
 def test_test_without_arguments_runs_as_before(dev):
     assert dev.main(["test"]) == 0
-    cmds = [c[1:] for c in dev.rec.calls if c[1:3] != ["-m", "pip"]]
+    cmds = [c[1:] for c in dev.rec.calls if c[1:3] != ["-m", "pip"] and c[1] != "-c"]
     nbval = ["-m", "pytest", "--nbval", "--nbval-current-env", "-p", "no:cacheprovider",
              "--nbval-cell-timeout=300", "notebooks"]
     assert cmds == [["-m", "ruff", "check", "."],
@@ -174,6 +177,40 @@ def test_second_setup_does_not_call_pip_until_pyproject_changes(dev):
     dev.rec.calls.clear()
     dev.setup("lab")
     assert dev.rec.calls == []
+
+
+def test_kernel_is_compiled_after_an_install_only(dev, monkeypatch, capsys):
+    """After pip (lab and test setups, and --reinstall) the simulation kernel is compiled
+    into numba's cache, so the first notebook run does not compile; a relaunch does not."""
+    for extra in ("lab", "test"):
+        dev.rec.calls.clear()
+        dev.setup(extra)
+        pips, warms = dev.rec.pip_calls(), dev.rec.warm_calls()
+        assert len(warms) == 1 and "import bblab.simulate.kernel" in warms[0][2]
+        assert dev.rec.calls.index(warms[0]) > dev.rec.calls.index(pips[-1])   # after pip
+        assert warms[0][0] == str(dev.venv_python())                           # in the venv
+        dev.rec.calls.clear()
+        dev.setup(extra)                   # nothing installed: nothing compiled
+        assert dev.rec.calls == []
+    dev.setup("lab", reinstall=True)
+    assert len(dev.rec.warm_calls()) == 1
+    # a kernel that does not compile only warns (the numpy engine still works)
+    monkeypatch.setattr(dev, "run", lambda *cmd, **kw: 1 if cmd[1] == "-c" else 0)
+    dev.setup("lab", reinstall=True)
+    assert (dev.VENV / ".bblab-install-lab").exists()
+    assert "did not compile" in capsys.readouterr().err
+
+
+def test_warm_code_runs():
+    """The command dev.py runs after an install works on this checkout."""
+    import subprocess
+
+    dev = load_dev()
+    out = subprocess.run([sys.executable, "-c", dev.WARM_CODE], cwd=REPO, capture_output=True,
+                         text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() in ("simulation kernel ready",
+                                  "numba not available: simulations run on numpy")
 
 
 def test_reinstall_forces_pip(dev):

@@ -19,7 +19,8 @@ test   install bblab[test] and run the whole test suite: ruff, the unit tests an
 
 pip runs only when the environment is new or pyproject.toml changed since the last
 successful install of that extra (a stamp file in the environment records it), so a
-relaunch works offline; --reinstall forces pip.
+relaunch works offline; --reinstall forces pip. After an install the simulation kernel is
+compiled once (numba's cache), so that the first notebook run does not wait for it.
 
 Works the same on Linux, macOS and Windows; needs only Python >= 3.10 with pip and venv.
 Set BBLAB_VENV to use another environment folder.
@@ -107,7 +108,27 @@ def setup(extra, reinstall=False):
     if rc:
         sys.exit(rc)
     stamp.write_text(stamp_text(), encoding="utf-8")
+    warm_kernel(py)
     return py
+
+
+# bblab's compiled simulation kernel (numba, cache=True): compiled once into numba's cache
+WARM_CODE = ("import bblab.simulate.kernel as k; t = k.warm(); "
+             "print('simulation kernel ready' if t is not None else "
+             "'numba not available: simulations run on numpy')")
+
+
+def warm_kernel(py):
+    """Compile bblab's simulation kernel into numba's cache, after an install only.
+
+    Without it the first notebook run on a machine would run on numpy while the kernel
+    compiles in the background. A failure only warns: the simulations then run on numpy.
+    """
+    print("compiling bblab's simulation kernel (once after an install; about a minute at most)",
+          flush=True)
+    if run(py, "-c", WARM_CODE):
+        print("warning: the simulation kernel did not compile; simulations will run on numpy "
+              "(slower) until it does", file=sys.stderr, flush=True)
 
 
 # --- lab --------------------------------------------------------------------------------------

@@ -16,7 +16,7 @@ __all__ = ["DEPENDENCIES", "environment_report", "diagnose"]
 #: Distribution name -> import name, the runtime dependencies in pyproject.toml.
 DEPENDENCIES = {"control": "control", "numpy": "numpy", "scipy": "scipy", "sympy": "sympy",
                 "matplotlib": "matplotlib", "ipywidgets": "ipywidgets", "nbval": "nbval",
-                "pyserial": "serial"}
+                "pyserial": "serial", "numba": "numba", "threadpoolctl": "threadpoolctl"}
 
 
 def environment_report():

@@ -128,7 +128,7 @@ class StepFigure:
 
     def png(self):
         """The canvas as it is now, as PNG (RGB, fast zlib level: about 10 ms at 700×600)."""
-        from PIL import Image  # matplotlib's own image library
+        from PIL import Image  # Pillow: matplotlib requires it (and matplotlib.image imports it)
 
         rgb = np.asarray(self.canvas.buffer_rgba())[..., :3]
         buf = io.BytesIO()
