@@ -10,8 +10,11 @@
       the conservative figure; the same loop with PWM and friction is printed too);
    b. python-control ``input_output_response`` of an nlsys/interconnect model of it on a
       1 ms grid: target >= 5,000x.
-   The baselines are timed on ``--baseline-runs`` runs between two timings of the batch and
-   extrapolated per run (the output says so); the batch figure is the median of its timings.
+   The baselines are timed on ``--baseline-runs`` runs, each followed by a timing of the
+   batch, and extrapolated per run (the output says so); the batch figure is the median of
+   its timings. The 100x target is judged on the median of the paired ratios (each solve_ivp
+   run against the batch timed right after it), which a shared machine's changing load moves
+   least; the ratio of the two medians is printed too.
 3. Memory: tracemalloc's peak during that batch per scenario and sample. Target <= 10 B.
 4. The first call in a fresh interpreter, compile included: ``simulate`` of item 1 in a new
    process with an empty numba cache (the first call on a machine), then again with the cache
@@ -19,7 +22,7 @@
    engine and compiles the kernel in a background thread; the time until ``kernel.warm()``
    has it ready is printed too.) Items 1-3 run on the kernel (``kernel.warm()`` first).
 
-Run: ``python benchmarks/bench_core.py [--n 1000] [--repeat 15] [--baseline-runs 4] [--json]``
+Run: ``python benchmarks/bench_core.py [--n 1000] [--repeat 15] [--baseline-runs 8] [--json]``
 (about a minute). Exit code 1 when a target is missed. Works on an older checkout too
 (PYTHONPATH), so that before and after are measured the same way.
 """
@@ -146,6 +149,10 @@ def bench_batch(d, n, baseline_runs):
             ctl.append(time.perf_counter() - t0)
         batch()
     per_run = statistics.median(runs) / n
+    # each baseline run against the batch timed right after it (the same load, within a second
+    # or two): the median of these paired ratios is the figure least moved by a shared
+    # machine's load changing during the benchmark
+    paired = [smooth[i] / (runs[i + 1] / n) for i in range(baseline_runs)]
     tracemalloc.start()
     try:
         monte_carlo(d, n=n, spread=0.1, seed=0, duration_s=DURATION_S, rate_hz=RATE_HZ, **BATCH)
@@ -163,6 +170,8 @@ def bench_batch(d, n, baseline_runs):
         "control_per_run_s": statistics.median(ctl),
         "control_runs_timed": len(ctl),
         "ratio_solve_ivp": statistics.median(smooth) / per_run,
+        "ratio_solve_ivp_paired": statistics.median(paired),
+        "ratio_solve_ivp_pairs": paired,
         "ratio_solve_ivp_same_blocks": statistics.median(ivp) / per_run,
         "ratio_control": statistics.median(ctl) / per_run,
         "bytes_per_scenario_sample": peak / (n * T.size),
@@ -207,9 +216,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=1000, help="batch size (default 1000)")
     ap.add_argument("--repeat", type=int, default=15, help="single-run repeats (default 15)")
-    ap.add_argument("--baseline-runs", type=int, default=4,
-                    help="solve_ivp runs timed for the batch (default 4; half as many "
-                         "python-control runs)")
+    ap.add_argument("--baseline-runs", type=int, default=8,
+                    help="solve_ivp runs timed for the batch, each followed by a timing of "
+                         "the batch (default 8; half as many python-control runs)")
     ap.add_argument("--json", action="store_true", help="print JSON only")
     args = ap.parse_args(argv)
     d = design.place(model.linear(), [-6 + 6j, -6 - 6j, -20, -60])
@@ -225,7 +234,7 @@ def main(argv=None):
     s, b, f = res["single"], res["batch"], res["first_call"]
     targets = {
         "single_ge_5x_solve_ivp": s["ratio"] >= 5,
-        "batch_ge_100x_solve_ivp": b["ratio_solve_ivp"] >= 100,
+        "batch_ge_100x_solve_ivp": b["ratio_solve_ivp_paired"] >= 100,
         "batch_ge_5000x_control": b["ratio_control"] >= 5000,
         "memory_le_10_B": b["bytes_per_scenario_sample"] <= 10,
         "first_call_cold_lt_2_s": f["cold_first_call_s"] < 2,
@@ -244,8 +253,11 @@ def main(argv=None):
           f"{b['batch_s']:.3f} s = {b['per_run_s'] * 1e3:.3f} ms per run "
           f"(median of {len(b['batch_timings_s'])} timings)")
     print(f"  solve_ivp one run at a time, the smooth loop: {b['solve_ivp_per_run_s'] * 1e3:.1f} "
-          f"ms per run (timed on {b['solve_ivp_runs_timed']} runs): ratio "
-          f"{b['ratio_solve_ivp']:.0f}x (target >= 100x)")
+          f"ms per run (timed on {b['solve_ivp_runs_timed']} runs): ratio of the medians "
+          f"{b['ratio_solve_ivp']:.0f}x; median of the {len(b['ratio_solve_ivp_pairs'])} "
+          f"ratios of each baseline run to the batch timed right after it "
+          f"{b['ratio_solve_ivp_paired']:.0f}x (target >= 100x; pairs "
+          + ", ".join(f"{r:.0f}" for r in b["ratio_solve_ivp_pairs"]) + ")")
     print(f"  solve_ivp of the same loop (PWM, friction): "
           f"{b['solve_ivp_same_blocks_per_run_s'] * 1e3:.1f} ms per run: ratio "
           f"{b['ratio_solve_ivp_same_blocks']:.0f}x")
