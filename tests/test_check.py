@@ -40,6 +40,18 @@ def test_topics_are_imported_automatically():
         assert getattr(check, name).__name__ == f"bblab.teach.check.{name}"
 
 
+def test_topics_load_on_first_use():
+    """Importing the checks imports no topic: sympy (check.derivation) only when used."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from bblab import check; "
+            "print('sympy' in sys.modules, 'bblab.teach.check.derivation' in sys.modules); "
+            "check.derivation; print('sympy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False", "True"]
+
+
 def test_verdict_line_and_display(capsys):
     v = core.verdict(True, "the thing", "a hint")
     assert line(capsys) == "✓ the thing"

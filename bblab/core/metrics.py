@@ -26,7 +26,6 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-import control
 import numpy as np
 
 __all__ = ["StepMetrics", "batch_step_metrics", "step_metrics"]
@@ -143,6 +142,8 @@ def step_metrics(t, y, r_final, u=None, band=0.02, *, y0=None):
         # step_info treats a zero final value as "not given"; nothing moved.
         nan = float("nan")
         return StepMetrics(nan, nan, nan, -1.0, peak_u, y0, nan, False, band)
+    import control  # here: the batch metrics and importing this module need numpy only
+
     info = control.step_info(yy, t, final_output=yfinal, SettlingTimeThreshold=band)
     tail = y[int(0.9 * (y.size - 1)) :]
     settled = bool(np.all(np.abs(tail - r_final) <= band * abs(step)))

@@ -7,7 +7,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
 
 from .runlog import RunLog
 
@@ -114,6 +113,8 @@ _UNITS = {"tau": "s", "gain": "rad/s/V", "rolling_gain": "m/s^2/rad"}
 
 
 def _estimates(names, x, cov, dof, level, physical):
+    from scipy import stats  # here: scipy.stats takes about a second to import
+
     q = float(stats.t.ppf(0.5 * (1.0 + level), dof))
     out = {}
     for i, name in enumerate(names):

@@ -11,8 +11,9 @@ Checks are grouped by topic, one submodule per topic, e.g.
 ``bblab.teach.check.design`` (04–05).
 
 **Adding a topic.** Drop a new module ``bblab/teach/check/<topic>.py`` into this folder (build
-its checks from :mod:`bblab.teach.check.core`); it is imported automatically below and is
-reachable as ``bblab.teach.check.<topic>``. There is no list to edit in this file.
+its checks from :mod:`bblab.teach.check.core`); it is found automatically below and is
+reachable as ``bblab.teach.check.<topic>`` (imported on first use). There is no list to edit in
+this file.
 
 Examples
 --------
@@ -32,16 +33,23 @@ from .core import FAIL, PASS, Verdict, verdict
 __all__ = ["FAIL", "PASS", "TOPICS", "Verdict", "core", "verdict"]
 
 
-def _import_topics():
-    names = []
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
-        if info.name.startswith("_") or info.name == "core":
-            continue
-        globals()[info.name] = importlib.import_module(f".{info.name}", __name__)
-        names.append(info.name)
-    return tuple(names)
+def _topic_names():
+    return tuple(sorted(info.name for info in pkgutil.iter_modules(__path__)
+                        if not info.name.startswith("_") and info.name != "core"))
 
 
-#: The topic submodules found in this package, imported at import time (sorted by name).
-TOPICS = _import_topics()
+#: The topic submodules found in this package (sorted by name). Each is imported on first use
+#: (``check.derivation`` imports sympy: a notebook that does not check a derivation does not
+#: pay for it).
+TOPICS = _topic_names()
 __all__ += list(TOPICS)
+
+
+def __getattr__(name):
+    if name in TOPICS:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
