@@ -5,9 +5,10 @@
 * :mod:`bblab.teach.animation`: a run or a rig log replayed, the beam tilting and the spool
   rolling (``bblab.plots.animate``), stored as :mod:`bblab.teach.player`'s reproducible
   JavaScript player.
-* :mod:`bblab.teach.tuning`: ipywidgets gain tuning; built on :mod:`bblab.teach.stepspecs`
+* :mod:`bblab.teach.tuning`: gain tuning; built on :mod:`bblab.teach.stepspecs`
   (the report's specs, verdicts, spec bands) and :mod:`bblab.teach.robustness`
-  (robustness maps, assessing a design under parameter spread).
+  (robustness maps, assessing a design under parameter spread); its ipywidgets tuner is
+  :mod:`bblab.teach.tuner`.
 * :mod:`bblab.teach.classical`: the classical route of notebook 04 (an inner angle loop, a lead
   compensator and a prefilter on the position).
 * :mod:`bblab.teach.score`: a design scored on what it does, with partial credit per spec
@@ -23,7 +24,7 @@ from __future__ import annotations
 import importlib
 
 __all__ = ["animation", "check", "classical", "player", "plots", "robustness", "score",
-           "stepspecs", "tuning"]
+           "stepspecs", "tuner", "tuning"]
 
 
 def __getattr__(name):
