@@ -193,19 +193,36 @@ def repl(tmp_path_factory):
     return exe
 
 
+def _observer_lines():
+    """The report's plant at 100 Hz with a discrete current estimator (z = e^(-30..-33 T))."""
+    from bblab import design, model
+
+    o = design.discrete_observer(model.linear(), 100, np.exp(-np.array([30, 31, 32, 33]) / 100))
+    return P.observer_lines(o.sys.A, o.sys.B, o.L)
+
+
 def _session(seed, n_steps=1500):
-    """A seeded session: directives for the REPL and the same actions for the port."""
+    """A seeded session: directives for the REPL and the same actions for the port. It loads
+    an observer and switches the v1.2 modes (EST, INT) at random, refused while armed."""
     rng = np.random.default_rng(seed)
     good = ["K 13.9198 3.2479 0.6386 -0.0069", "K 10.7 3.5 5 -0.1", "NBAR 13.9198", "REF 0.05",
             "REF -0.123456789", "MODE CL", "MODE OL", "MODE IDLE", "VOLT -2.345", "START",
             "STOP", "HB", "STAT", "VER", "TEL 1", "TEL 3", "FILT 0.7", "FILT 0", "LIM V 8",
             "LIM TH 0.5", "LIM WDG 100", "LIM ECHO 4000", "CAL TILT 2500", "CAL PING 480",
-            "K 1234.56789 -0.000012345 99999999999 0.1"]
+            "K 1234.56789 -0.000012345 99999.9999 0.1", "VOLT 12", "LIM V 12.000000000",
+            "EST OBS", "EST FD", "INT ON", "INT OFF", "KI 25", "KI -3.5", "LIM I 2", "LIM I 12",
+            "CTRL", "OBS PHI 3 3 0.25", "OBS L 1 0 6.5", "OBS GAM 3 20.68"]
     bad = ["FOO", "", "K 1 2 3", "REF .5", "TEL 1.5", "LIM X 1", "VER ", "A" * 45,
-           "REF 0.5000000001", "FILT 0.99999999999", "LIM V 12.0000000001", "NBAR -0"]
+           "REF 0.5000000001", "FILT 0.99999999999", "LIM V 12.0000000001", "NBAR -0",
+           "VOLT 13", "VOLT -12.0000000000000000001", "LIM V 12.0000000000000000001",
+           "K 1234.56789 -0.000012345 99999999999 0.1", "NBAR 100000.00000001", "KI 100001",
+           "LIM I 0", "EST", "EST KALMAN", "INT MAYBE", "CTRL 1", "OBS PHI 4 0 1",
+           "OBS L 0 2 1", "OBS GAM 0 x", "OBS GAM 9 x", "OBS PHI 0 0", "OBS Q 0 0 1",
+           "OBS L 0 0 100000.1", "FILT 0.999999999"]
     acts, t, x, th, silent = [], 0, 0.0, 0.0, 0
-    acts += [("L", "MODE CL"), ("L", "TEL 1"), ("L", good[0]), ("L", "NBAR 13.9198"),
-             ("L", "START")]
+    acts += [("L", ln) for ln in _observer_lines()]
+    acts += [("L", "KI 25"), ("L", "MODE CL"), ("L", "TEL 1"), ("L", good[0]),
+             ("L", "NBAR 13.9198"), ("L", "START")]
     for _ in range(n_steps):
         t += int(rng.choice([T, T, T, T + 3, T - 2, 3 * T]))
         silent = max(0, silent - 1) if silent or rng.random() > 0.01 else 40
@@ -214,9 +231,10 @@ def _session(seed, n_steps=1500):
         if rng.random() < 0.06:
             pool = good if rng.random() < 0.7 else bad
             acts += [("T", t - 1), ("L", pool[rng.integers(len(pool))])]
-        if rng.random() < 0.04:                    # re-arm, in either mode
+        if rng.random() < 0.04:                    # re-arm, in either mode and estimator
             acts += [("T", t - 1), ("L", "STOP"), ("L", f"MODE {rng.choice(['CL', 'OL'])}"),
-                     ("L", "START")]
+                     ("L", f"EST {rng.choice(['FD', 'OBS'])}"),
+                     ("L", f"INT {rng.choice(['ON', 'OFF'])}"), ("L", "START"), ("L", "CTRL")]
         if rng.random() < 0.01:
             acts.append(("X", bytes(rng.integers(0, 256, rng.integers(1, 30)).tolist())
                          + b"\n"))
@@ -227,13 +245,16 @@ def _session(seed, n_steps=1500):
         adc = int(np.clip(round((2400 + 2000 * np.sin(th)) * 1023 / 5000), 0, 1023))
         echo = round(P.position_to_echo(x)) if rng.random() > 0.01 else 0
         acts.append(("D", t))
+        if rng.random() < 0.5:                     # the sketch's prediction ahead of the step
+            acts.append(("P",))
         acts.append(("S", t, adc, echo))
         acts.append(("E", int(rng.choice([700, 900, 900, 900, 10_500]))))
     return acts
 
 
-def _python_transcript(acts):
+def _python_transcript(acts, seen=None):
     core, now, out = Core(), 0, []
+    seen = {} if seen is None else seen
     for a in acts:
         if a[0] == "T":
             now = a[1]
@@ -243,12 +264,16 @@ def _python_transcript(acts):
             out += ["R " + r for r in rep.decode().split("\n")[:-1]]
         elif a[0] == "D":
             out.append(f"D {int(core.due(a[1]))}")
+        elif a[0] == "P":
+            core.prepare()
         elif a[0] == "S":
             o = core.step(*a[1:])
+            mode = (core.s.est, core.s.integral, bool(o.flags & P.Flag.ARMED))
+            seen[mode] = seen.get(mode, 0) + 1
             e = core.est
             out.append(f"S duty={o.duty} rev={int(o.reverse)} u={float(f32(o.u)):.9g} "
                        f"flags={o.flags} fault={o.fault} x={float(e.x):.9g} xd={float(e.xd):.9g} "
-                       f"th={float(e.th):.9g} thd={float(e.thd):.9g}")
+                       f"th={float(e.th):.9g} thd={float(e.thd):.9g} ui={float(core.u_i):.9g}")
             if o.frame is not None:
                 out.append("F " + o.frame.decode().rstrip("\n"))
                 core.frame_sent()
@@ -279,7 +304,8 @@ def _repl_transcript(exe, acts):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_port_matches_the_cpp_core_byte_for_byte(repl, seed):
     acts = _session(seed)
-    py = _python_transcript(acts)
+    seen = {}
+    py = _python_transcript(acts, seen)
     cpp = _repl_transcript(repl, acts)
     assert len(py) == len(cpp)
     for i, (a, b) in enumerate(zip(py, cpp)):
@@ -289,3 +315,11 @@ def test_port_matches_the_cpp_core_byte_for_byte(repl, seed):
     assert sum(" duty=0 " not in ln for ln in steps) > 150      # the motor was driven
     for fault in (1, 2, 4):                                     # WDG, BALL, ANGLE tripped
         assert any(f"fault={fault} " in ln for ln in steps), fault
+    # the v1.2 modes ran: the integral term moved, the observer's estimates differ from the
+    # measurements, and CTRL answered
+    assert sum(not ln.endswith(" ui=0") for ln in steps) > 50
+    for est in ("FD", "OBS"):                   # driven steps in every mode
+        for integral in (False, True):
+            assert seen.get((est, integral, True), 0) > 20, (est, integral, seen)
+    assert any(ln.startswith("R CTRL est=") for ln in py)
+    assert any(ln == "R ERR 5 armed" for ln in py)

@@ -1,21 +1,22 @@
-# rig/commands.py - protocol v1 host -> rig commands: grammar, ranges and error codes, both sides
-"""Host → rig command lines of protocol v1 (``firmware/PROTOCOL.md``), both sides.
+# rig/commands.py - protocol v1.2 host -> rig commands, the rig's side: grammar, ranges, error codes
+"""Host → rig command lines of protocol v1.2 (``firmware/PROTOCOL.md``), as the rig reads them.
 
-* Rig side: :func:`parse_command` and :func:`parse_number` (the firmware's grammar,
-  ranges and 32-bit number parsing, raising :class:`CommandError` with the reply code).
-* Host side: :func:`format_number` and the line builders :func:`gains_line`,
-  :func:`nbar_line`, :func:`ref_line`, :func:`mode_line`, :func:`volt_line`,
-  :func:`lim_line`, :func:`cal_line`, :func:`filt_line`, :func:`tel_line`.
+* :func:`parse_command` and :func:`parse_number`: the firmware's grammar, its ranges (checked
+  on the number as written, exactly, and on the 32-bit float the rig keeps) and its number
+  parsing, raising :class:`CommandError` with the reply code.
 * Shared data: :data:`RANGES`, :data:`INTEGER_KEYS`, :data:`DEFAULTS`, :data:`MODES`,
-  :class:`ErrorCode` and :data:`ERR_TEXT`.
+  :data:`ESTIMATORS`, :data:`OBSERVER_SHAPES`, :data:`V12_KEYS`, :class:`ErrorCode` and
+  :data:`ERR_TEXT`.
+
+The host's side, the line builders, is :mod:`bblab.rig.command_lines`.
 """
 
 from __future__ import annotations
 
 import enum
-import math
 import re
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 
@@ -24,24 +25,18 @@ from .link import MAX_LINE
 __all__ = [
     "DEFAULTS",
     "ERR_TEXT",
+    "ESTIMATORS",
     "INTEGER_KEYS",
     "MODES",
+    "OBSERVER_SHAPES",
     "RANGES",
+    "V12_KEYS",
     "Command",
     "CommandError",
     "ErrorCode",
-    "cal_line",
-    "filt_line",
-    "format_number",
-    "gains_line",
-    "lim_line",
-    "mode_line",
-    "nbar_line",
+    "outside",
     "parse_command",
     "parse_number",
-    "ref_line",
-    "tel_line",
-    "volt_line",
 ]
 
 
@@ -57,22 +52,36 @@ class ErrorCode(enum.IntEnum):
 
 ERR_TEXT = {ErrorCode.UNKNOWN: "unknown command", ErrorCode.BAD_ARG: "bad argument",
             ErrorCode.RANGE: "out of range", ErrorCode.TOO_LONG: "line too long"}
-"""Reply text of each code (code 5 carries ``not idle``, ``mode idle`` or ``armed``)."""
-
-
-# --- commands (rig side: grammar and ranges) ------------------------------------------------
+"""Reply text of each code (code 5 carries ``not idle``, ``mode idle``, ``armed`` or
+``no observer``)."""
 
 MODES = ("IDLE", "CL", "OL")
 """Allowed ``MODE`` words."""
+ESTIMATORS = ("FD", "OBS")
+"""Allowed ``EST`` words (v1.2): filtered differences (the v1.0 loop) or the observer."""
+INTEGRAL = ("OFF", "ON")
+"""Allowed ``INT`` words (v1.2)."""
 
-#: Defaults after reset, SI where the command is SI (the firmware's reset state).
+#: Shape of each observer matrix a ``OBS`` line sets one entry of (v1.2): rows, columns.
+OBSERVER_SHAPES = {"PHI": (4, 4), "GAM": (4, 1), "L": (4, 2)}
+
+#: Defaults after reset, SI where the command is SI (the firmware's reset state). The v1.2
+#: keys: ``EST``, ``INT``, ``KI``, ``LIM I``; the observer's matrices are all zero.
 DEFAULTS = {"K": (0.0, 0.0, 0.0, 0.0), "NBAR": 0.0, "REF": 0.0, "MODE": "IDLE", "VOLT": 0.0,
             "LIM V": 12.0, "LIM TH": 1.0, "LIM WDG": 250, "LIM ECHO": 6000,
-            "CAL TILT": 2400, "CAL PING": 500, "FILT": 0.5, "TEL": 0}
+            "CAL TILT": 2400, "CAL PING": 500, "FILT": 0.5, "TEL": 0,
+            "EST": "FD", "INT": "OFF", "KI": 0.0, "LIM I": 3.0}
 
-#: Allowed ranges: key -> (low, low inclusive, high, high inclusive, unit).
+GAIN_LIMIT = 100_000.0
+"""Bound of every gain-like number (K, NBAR, KI, the observer's entries): \\|v\\| ≤ 100 000."""
+
+#: Allowed ranges: key -> (low, low inclusive, high, high inclusive, unit). Numbers are checked
+#: as written (exactly, every digit) and as the 32-bit float the rig keeps.
 RANGES = {
+    "K": (-GAIN_LIMIT, True, GAIN_LIMIT, True, "V per state unit"),
+    "NBAR": (-GAIN_LIMIT, True, GAIN_LIMIT, True, "V/m"),
     "REF": (-0.5, True, 0.5, True, "m"),
+    "VOLT": (-12.0, True, 12.0, True, "V"),
     "LIM V": (0.0, False, 12.0, True, "V"),
     "LIM TH": (0.0, False, 1.5, True, "rad"),
     "LIM WDG": (20.0, True, 10000.0, True, "ms"),
@@ -81,15 +90,24 @@ RANGES = {
     "CAL PING": (20.0, True, 3000.0, True, "mm"),
     "FILT": (0.0, True, 1.0, False, ""),
     "TEL": (0.0, True, 100.0, True, "periods"),
+    "KI": (-GAIN_LIMIT, True, GAIN_LIMIT, True, "V/(m s)"),
+    "LIM I": (0.0, False, 12.0, True, "V"),
+    "OBS PHI": (-GAIN_LIMIT, True, GAIN_LIMIT, True, ""),
+    "OBS GAM": (-GAIN_LIMIT, True, GAIN_LIMIT, True, "state unit per V"),
+    "OBS L": (-GAIN_LIMIT, True, GAIN_LIMIT, True, "state unit per output unit"),
 }
+
+#: The keys protocol v1.2 added (a rig reporting no ``minor=`` ≥ 2 answers them ``ERR 1``).
+V12_KEYS = frozenset({"CTRL", "EST", "INT", "KI", "LIM I", "OBS PHI", "OBS GAM", "OBS L"})
 
 _NUMBER = re.compile(rb"[+-]?[0-9]+(?:\.[0-9]+)?\Z")
 _INTEGER = re.compile(rb"[+-]?[0-9]+\Z")
 INTEGER_KEYS = frozenset({"LIM WDG", "LIM ECHO", "CAL TILT", "CAL PING", "TEL"})
 """Commands whose argument is an integer, ``[+-]?[0-9]+`` (ms, µs, mV, mm, periods)."""
-_NARGS = {b"VER": 0, b"HB": 0, b"START": 0, b"STOP": 0, b"STAT": 0, b"K": 4, b"NBAR": 1,
-          b"REF": 1, b"MODE": 1, b"VOLT": 1, b"FILT": 1, b"TEL": 1, b"LIM": 2, b"CAL": 2}
-_SUBKEYS = {b"LIM": (b"V", b"TH", b"WDG", b"ECHO"), b"CAL": (b"TILT", b"PING")}
+_PLAIN = (b"VER", b"HB", b"START", b"STOP", b"STAT", b"CTRL")
+_ONE = (b"NBAR", b"REF", b"VOLT", b"FILT", b"KI")
+_CHOICES = {b"MODE": MODES, b"EST": ESTIMATORS, b"INT": INTEGRAL}
+_SUBKEYS = {b"LIM": (b"V", b"TH", b"I", b"WDG", b"ECHO"), b"CAL": (b"TILT", b"PING")}
 
 
 class CommandError(ValueError):
@@ -119,9 +137,10 @@ class Command:
     Attributes
     ----------
     key : str
-        ``"K"``, ``"NBAR"``, ``"LIM V"``, ``"CAL TILT"``, ``"START"`` …
+        ``"K"``, ``"NBAR"``, ``"LIM V"``, ``"CAL TILT"``, ``"START"``, ``"OBS PHI"`` …
     args : tuple
-        The values: floats, an int for ``TEL``, a mode word for ``MODE``.
+        The values: floats, an int for the integer commands, a word for ``MODE``, ``EST``
+        and ``INT``; for ``OBS`` the indices (ints) and then the value.
     """
 
     key: str
@@ -141,7 +160,7 @@ _TEN_F32 = np.float32(10.0)
 def parse_number(token):
     """Parse a protocol number, exactly ``[+-]?[0-9]+(\\.[0-9]+)?`` (no exponent), as the rig does.
 
-    The value is what the firmware computes in 32-bit floats (``parser.h``): the first
+    The value is what the firmware computes in 32-bit floats (``number.h``): the first
     9 significant digits as an integer mantissa m, the rest dropped, then m·10^e by
     repeated single-precision multiplication. So host and rig agree to the bit.
 
@@ -193,23 +212,71 @@ def parse_number(token):
     return float(-v if neg else v)
 
 
-def _outside(key, v):
-    # whether v breaks RANGES[key], each bound inclusive or not as the table says
+def outside(key, value):
+    """Whether ``value`` breaks :data:`RANGES` ``[key]``, each bound inclusive or not as the
+    table says.
+
+    Parameters
+    ----------
+    key : str
+    value : float or fractions.Fraction
+        Compared exactly (a Fraction: the number as written).
+
+    Examples
+    --------
+    >>> from fractions import Fraction
+    >>> outside("LIM V", 12.0), outside("LIM V", Fraction("12.0000000000000000001"))
+    (False, True)
+    """
     lo, lo_inc, hi, hi_inc, _ = RANGES[key]
+    lo, hi = Fraction(lo), Fraction(hi)
+    v = Fraction(value)
     return (v < lo or (v == lo and not lo_inc)) or (v > hi or (v == hi and not hi_inc))
 
 
-def _in_range(key, v):
-    if _outside(key, v):
+def _number_in_range(key, token):
+    # the rig's value, refused (code 3) unless both the number as written and the float the
+    # rig keeps are within RANGES[key]
+    v = parse_number(token)
+    written = Fraction(token.decode("ascii"))
+    if outside(key, written) or outside(key, v):
         raise CommandError(ErrorCode.RANGE)
     return v
+
+
+def _index(token, n):
+    # an OBS index: an integer (code 2 otherwise), 0 <= i < n (code 3 otherwise)
+    if not _INTEGER.match(token):
+        raise CommandError(ErrorCode.BAD_ARG)
+    i = int(token)
+    return i, (0 <= i < n)
+
+
+def _parse_obs(args):
+    if not args or args[0] not in (b"PHI", b"GAM", b"L"):
+        raise CommandError(ErrorCode.BAD_ARG)
+    name = args[0].decode("ascii")
+    rows, cols = OBSERVER_SHAPES[name]
+    shape = (rows,) if cols == 1 else (rows, cols)
+    if len(args) != 2 + len(shape):
+        raise CommandError(ErrorCode.BAD_ARG)
+    idx = [_index(t, n) for t, n in zip(args[1:-1], shape)]    # syntax first, in order
+    key = f"OBS {name}"
+    v = parse_number(args[-1])
+    if not all(ok for _, ok in idx):
+        raise CommandError(ErrorCode.RANGE)
+    v = _number_in_range(key, args[-1])
+    return Command(key, (*(i for i, _ in idx), v))
 
 
 def parse_command(line):
     """Parse one host line (terminator removed) the way the rig does.
 
     Grammar and range checks only; state checks (code 5) are the rig's
-    (:class:`bblab.rig.firmware.Firmware`).
+    (:class:`bblab.rig.firmware.Core`). Among several faults of one line the first in this
+    order decides: too long (4), unknown keyword (1), wrong word count or an unknown
+    sub-keyword (2), a word that is not a number of its kind (2, every word checked before
+    any range), out of range (3).
 
     Parameters
     ----------
@@ -233,7 +300,9 @@ def parse_command(line):
     >>> c = parse_command("K 13.9198 3.2479 0.6386 -0.0069")
     >>> c.key, [round(v, 4) for v in c.args]
     ('K', [13.9198, 3.2479, 0.6386, -0.0069])
-    >>> parse_command("REF 0.6")
+    >>> parse_command("OBS L 3 1 91.91216")
+    Command(key='OBS L', args=(3, 1, 91.91216278076172))
+    >>> parse_command("LIM V 12.0000000000000000001")
     Traceback (most recent call last):
     ...
     bblab.rig.commands.CommandError: ERR 3 out of range
@@ -242,224 +311,44 @@ def parse_command(line):
         line = line.encode("latin-1", "replace")
     if len(line) > MAX_LINE:
         raise CommandError(ErrorCode.TOO_LONG)
-    tokens = line.split(b" ")
-    word = tokens[0]
-    if word not in _NARGS:
-        raise CommandError(ErrorCode.UNKNOWN)
-    args = tokens[1:]
-    if len(args) != _NARGS[word]:
-        raise CommandError(ErrorCode.BAD_ARG)
-    key = word.decode("ascii")
+    word, *args = line.split(b" ")
+    if word in _PLAIN:
+        if args:
+            raise CommandError(ErrorCode.BAD_ARG)
+        return Command(word.decode("ascii"))
+    if word == b"K" or word in _ONE:
+        n = 4 if word == b"K" else 1
+        key = word.decode("ascii")
+        if len(args) != n:
+            raise CommandError(ErrorCode.BAD_ARG)
+        for a in args:
+            parse_number(a)
+        return Command(key, tuple(_number_in_range(key, a) for a in args))
+    if word == b"TEL":
+        if len(args) != 1:
+            raise CommandError(ErrorCode.BAD_ARG)
+        return Command("TEL", (_integer_in_range("TEL", args[0]),))
+    if word in _CHOICES:
+        words = _CHOICES[word]
+        if len(args) != 1 or args[0].decode("latin-1") not in words:
+            raise CommandError(ErrorCode.BAD_ARG)
+        return Command(word.decode("ascii"), (args[0].decode("ascii"),))
     if word in _SUBKEYS:
-        if args[0] not in _SUBKEYS[word]:
+        if len(args) != 2 or args[0] not in _SUBKEYS[word]:
             raise CommandError(ErrorCode.BAD_ARG)
-        key = f"{key} {args[0].decode('ascii')}"
-        args = args[1:]
-    if word == b"MODE":
-        if args[0] not in (b"IDLE", b"CL", b"OL"):
-            raise CommandError(ErrorCode.BAD_ARG)
-        return Command(key, (args[0].decode("ascii"),))
-    if key in INTEGER_KEYS:
-        if not _INTEGER.match(args[0]):
-            raise CommandError(ErrorCode.BAD_ARG)
-        v = int(args[0])
-        _in_range(key, v)
-        return Command(key, (v,))
-    vals = tuple(parse_number(a) for a in args)
-    if key in RANGES:
-        _in_range(key, vals[0])
-    return Command(key, vals)
+        key = f"{word.decode('ascii')} {args[0].decode('ascii')}"
+        if key in INTEGER_KEYS:
+            return Command(key, (_integer_in_range(key, args[1]),))
+        return Command(key, (_number_in_range(key, args[1]),))
+    if word == b"OBS":
+        return _parse_obs(args)
+    raise CommandError(ErrorCode.UNKNOWN)
 
 
-# --- commands (host side: line builders) ----------------------------------------------------
-
-def format_number(value, digits=7, max_decimals=9):
-    """A number as the protocol writes it: fixed point, no exponent, no trailing zeros.
-
-    Parameters
-    ----------
-    value : float
-        Finite.
-    digits : int
-        Significant digits (7 ≈ a 32-bit float's precision; the AVR's ``double``).
-    max_decimals : int
-        At most this many decimals (a smaller magnitude rounds towards 0).
-
-    Returns
-    -------
-    str
-
-    Raises
-    ------
-    ValueError
-        ``value`` not finite.
-
-    Examples
-    --------
-    >>> format_number(13.9198), format_number(-0.0069), format_number(1.5e-3), format_number(2.0)
-    ('13.9198', '-0.0069', '0.0015', '2')
-    """
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"value = {value!r} is out of range; allowed: finite")
-    if v == 0:
-        return "0"
-    decimals = min(max_decimals, max(0, digits - 1 - math.floor(math.log10(abs(v)))))
-    s = f"{v:.{decimals}f}"
-    if "." in s:
-        s = s.rstrip("0").rstrip(".")
-    return "0" if s in ("-0", "") else s
-
-
-def _fit(prefix, values, digits=7):
-    # keep every gain's relative precision as long as possible (fewer significant digits
-    # for all); only when even that cannot fit, round off the tiniest decimals
-    for dec in range(9, -1, -1):
-        for d in range(digits, 0, -1):
-            line = " ".join([prefix, *(format_number(v, d, dec) for v in values)])
-            if len(line) <= MAX_LINE:
-                return line
-    raise ValueError(f"{prefix} {list(values)} does not fit in {MAX_LINE} characters")
-
-
-def _check(key, value):
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{key} = {value!r} is out of range; allowed: finite")
-    if key in INTEGER_KEYS and v != int(v):
-        raise ValueError(f"{key} = {value!r} is not allowed; allowed: an integer")
-    if key in RANGES and _outside(key, v):
-        lo, lo_inc, hi, hi_inc, unit = RANGES[key]
-        raise ValueError(f"{key} = {value!r} is out of range; allowed: {lo} {'≤' if lo_inc else '<'}"
-                         f" value {'≤' if hi_inc else '<'} {hi} ({unit})")
+def _integer_in_range(key, token):
+    if not _INTEGER.match(token):
+        raise CommandError(ErrorCode.BAD_ARG)
+    v = int(token)
+    if outside(key, v):
+        raise CommandError(ErrorCode.RANGE)
     return v
-
-
-def _line(key, value):
-    # "<key> <value>" for a one-value command: an integer key's value as an int, any other
-    # fitted into MAX_LINE; the value checked against the command's range first
-    v = _check(key, value)
-    if key in INTEGER_KEYS:
-        return f"{key} {int(v)}"
-    return _fit(key, [v])
-
-
-def gains_line(K):
-    """``K k1 k2 k3 k4`` (V/m, V·s/m, V/rad, V·s/rad), fitted into 40 characters.
-
-    Parameters
-    ----------
-    K : sequence of 4 float
-
-    Returns
-    -------
-    str
-
-    Raises
-    ------
-    ValueError
-        Not four finite numbers.
-
-    Examples
-    --------
-    >>> gains_line([13.9198, 3.2479, 0.6386, -0.0069])
-    'K 13.9198 3.2479 0.6386 -0.0069'
-    """
-    K = [float(k) for k in K]
-    if len(K) != 4:
-        raise ValueError(f"K has {len(K)} entries; allowed: 4 (x, x_dot, theta, theta_dot)")
-    return _fit("K", [_check("K", k) for k in K])
-
-
-def nbar_line(nbar):
-    """``NBAR n`` (V/m).
-
-    Examples
-    --------
-    >>> nbar_line(13.9198)
-    'NBAR 13.9198'
-    """
-    return _line("NBAR", nbar)
-
-
-def ref_line(r):
-    """``REF r`` (m from the beam centre, \\|r\\| ≤ 0.5).
-
-    Examples
-    --------
-    >>> ref_line(0.05)
-    'REF 0.05'
-    """
-    return _line("REF", r)
-
-
-def mode_line(mode):
-    """``MODE m`` with m one of :data:`MODES`.
-
-    Examples
-    --------
-    >>> mode_line("CL")
-    'MODE CL'
-    """
-    if mode not in MODES:
-        raise ValueError(f"mode = {mode!r} is not allowed; allowed: {list(MODES)}")
-    return f"MODE {mode}"
-
-
-def volt_line(v):
-    """``VOLT v`` (V), the open-loop voltage.
-
-    Examples
-    --------
-    >>> volt_line(-1.5)
-    'VOLT -1.5'
-    """
-    return _line("VOLT", v)
-
-
-def lim_line(which, value):
-    """``LIM V|TH|WDG|ECHO value`` (V, rad, ms, µs).
-
-    Examples
-    --------
-    >>> lim_line("WDG", 250)
-    'LIM WDG 250'
-    """
-    if which not in ("V", "TH", "WDG", "ECHO"):
-        raise ValueError(f"limit = {which!r} is not allowed; allowed: ['V', 'TH', 'WDG', 'ECHO']")
-    return _line(f"LIM {which}", value)
-
-
-def cal_line(which, value):
-    """``CAL TILT mv`` or ``CAL PING mm``.
-
-    Examples
-    --------
-    >>> cal_line("TILT", 2400)
-    'CAL TILT 2400'
-    """
-    if which not in ("TILT", "PING"):
-        raise ValueError(f"calibration = {which!r} is not allowed; allowed: ['TILT', 'PING']")
-    return _line(f"CAL {which}", value)
-
-
-def filt_line(alpha):
-    """``FILT a``, the velocity filter coefficient (0 ≤ a < 1).
-
-    Examples
-    --------
-    >>> filt_line(0.5)
-    'FILT 0.5'
-    """
-    return _line("FILT", alpha)
-
-
-def tel_line(n):
-    """``TEL n``: a frame every n-th period (0 = off).
-
-    Examples
-    --------
-    >>> tel_line(1)
-    'TEL 1'
-    """
-    return _line("TEL", n)

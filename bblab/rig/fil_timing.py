@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .commands import gains_line, nbar_line, ref_line, tel_line
+from .command_lines import gains_line, nbar_line, ref_line, tel_line
 from .fil_harness import HarnessError
 from .fil_rig import FirmwareRig
 from .replies import parse_stat

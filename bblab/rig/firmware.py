@@ -1,4 +1,4 @@
-# rig/firmware.py - the firmware core in Python: line reader, estimator, control, PWM, safety
+# rig/firmware.py - the firmware core in Python: line reader, commands, control step, safety, frames
 """A Python port of the rig firmware's core, ``firmware/bblab_rig/rig_core.h``.
 
 The simulated rig (:mod:`bblab.rig.simrig`) runs this port against the simulated plant,
@@ -17,7 +17,8 @@ Arithmetic is in 32-bit floats (``numpy.float32``), as on the AVR and in the hos
 of the core, with the same order of operations, so that the port and the host-compiled
 core give the same replies, PWM and frame bytes (``tests/test_rig_firmware_port.py``
 checks this through ``tests/firmware/core_repl.cpp``). ``asinf`` comes from the C
-library when ctypes finds one, else from ``math.asin`` rounded to 32 bits.
+library when ctypes finds one, else from ``math.asin`` rounded to 32 bits. The estimator,
+the control law, integral action and the PWM mapping are :mod:`bblab.rig.firmware_control`.
 """
 
 from __future__ import annotations
@@ -30,6 +31,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import protocol as P
+from .firmware_control import (
+    Estimator,
+    ObserverGains,
+    applied_voltage,
+    control_law,
+    f32,
+    integrate,
+    pwm_duty,
+    round_i16,
+)
 from .protocol import ErrorCode, Flag
 
 __all__ = [
@@ -37,6 +48,7 @@ __all__ = [
     "Core",
     "Estimator",
     "LineReader",
+    "ObserverGains",
     "Settings",
     "Stats",
     "StepOut",
@@ -47,14 +59,11 @@ __all__ = [
     "tilt_angle",
 ]
 
-f32 = np.float32
 _ADC_MV_PER_COUNT = f32(5000.0) / f32(1023.0)
 _TILT_PER_MV = f32(1.0) / f32(2000.0)
 _PING_M_PER_US = f32(0.344424e-3) / f32(2.0)
-_PWM_PER_VOLT = f32(255.0) / f32(12.0)
-_PERIOD_HZ = f32(100.0)
 _E4, _E3, _EM3 = f32(1.0e4), f32(1.0e3), f32(1.0e-3)
-_HALF = f32(0.5)
+_PERIOD_S = f32(0.01)
 
 
 def _load_asinf():
@@ -96,44 +105,6 @@ def echo_to_x(echo_us, ping_to_centre_m):
     -6.9e-05
     """
     return f32(echo_us) * _PING_M_PER_US - f32(ping_to_centre_m)
-
-
-def round_i16(v):
-    """Round to nearest, halves away from zero, clamp to int16; NaN → 0 (as ``round_i16``).
-
-    Examples
-    --------
-    >>> round_i16(f32(2.5)), round_i16(f32(-2.5)), round_i16(f32(1e6)), round_i16(f32("nan"))
-    (3, -3, 32767, 0)
-    """
-    if math.isnan(v):
-        return 0
-    if v >= 32767.0:
-        return 32767
-    if v <= -32768.0:
-        return -32768
-    t = int(v)
-    frac = v - f32(t)
-    if frac >= _HALF:
-        t += 1
-    elif frac <= -_HALF:
-        t -= 1
-    return max(-32768, min(32767, t))
-
-
-def pwm_duty(u):
-    """PWM duty min(255, round(\\|u\\|·255/12)), halves up; NaN → 0.
-
-    Examples
-    --------
-    >>> pwm_duty(f32(0.75)), pwm_duty(f32(-6.0)), pwm_duty(f32(20.0))
-    (16, 128, 255)
-    """
-    a = abs(f32(u)) * _PWM_PER_VOLT
-    if not a < 254.5:
-        return 0 if math.isnan(a) else 255
-    t = int(a)
-    return t + 1 if a - f32(t) >= _HALF else t
 
 
 # --- line assembly (parser.h LineReader) -----------------------------------------------------
@@ -190,61 +161,16 @@ class LineReader:
         return TOO_LONG if too_long else line
 
 
-# --- estimator, settings, counters -----------------------------------------------------------
-
-class Estimator:
-    """Positions as measured; velocities by filtered difference (``controller.h``).
-
-    v_k = α·v_{k−1} + (1 − α)·(p_k − p_{k−1})/T with T = 10 ms, and v = 0 on the first
-    update after :meth:`restart`. Attributes ``x, xd, th, thd`` (m, m/s, rad, rad/s).
-
-    Examples
-    --------
-    >>> e = Estimator()
-    >>> for p in (0.0, 0.01, 0.02):
-    ...     e.update(f32(p), f32(0.0), f32(0.5))
-    >>> round(float(e.xd), 4)
-    0.75
-    """
-
-    def __init__(self):
-        self.restart()
-
-    def restart(self):
-        """The next update starts afresh (velocities 0, no previous position)."""
-        self._fresh = True
-        self.x = self.xd = self.th = self.thd = f32(0.0)
-
-    def update(self, x_m, th_m, alpha):
-        """One period with measured x (m), θ (rad) and filter coefficient α."""
-        if self._fresh:
-            self.xd = self.thd = f32(0.0)
-            self._fresh = False
-        else:
-            b = (f32(1.0) - alpha) * _PERIOD_HZ
-            self.xd = alpha * self.xd + b * (x_m - self.x)
-            self.thd = alpha * self.thd + b * (th_m - self.th)
-        self.x, self.th = f32(x_m), f32(th_m)
-
-
-def control_law(k, nbar, ref_m, e):
-    """u = Nbar·r − (k₁x̂ + k₂ẋ̂ + k₃θ̂ + k₄θ̇̂) in volts (float32, the C++ order).
-
-    Examples
-    --------
-    >>> e = Estimator(); e.update(f32(0.0), f32(0.0), f32(0.5))
-    >>> round(float(control_law([f32(13.9198)] * 4, f32(13.9198), f32(0.05), e)), 4)
-    0.696
-    """
-    return nbar * ref_m - (k[0] * e.x + k[1] * e.xd + k[2] * e.th + k[3] * e.thd)
-
+# --- settings, counters -----------------------------------------------------------------------
 
 class Settings:
     """What the host can set, with PROTOCOL.md's reset defaults (float32 where C++ has float).
 
     Attributes: ``k`` (4 gains), ``nbar``, ``ref_m``, ``volt_v``, ``v_lim``, ``th_lim``,
     ``alpha`` (float32); ``wdg_ms``, ``echo_max_us``, ``cal_tilt_mv``, ``cal_ping_mm``,
-    ``tel_n`` (int); ``mode`` (``"IDLE"``, ``"CL"`` or ``"OL"``).
+    ``tel_n`` (int); ``mode`` (``"IDLE"``, ``"CL"`` or ``"OL"``). v1.2: ``est`` (``"FD"``
+    or ``"OBS"``), ``integral`` (bool), ``ki``, ``ki_t`` (KI·T), ``i_lim`` (float32) and
+    ``obs`` (:class:`~bblab.rig.firmware_control.ObserverGains`).
     """
 
     def __init__(self):
@@ -255,6 +181,10 @@ class Settings:
         self.cal_tilt_mv, self.cal_ping_mm = 2400, 500
         self.tel_n = 0
         self.mode = "IDLE"
+        self.est, self.integral = "FD", False
+        self.ki = self.ki_t = f32(0.0)
+        self.i_lim = f32(3.0)
+        self.obs = ObserverGains()
 
 
 @dataclass
@@ -323,6 +253,7 @@ class Core:
         self.lines = LineReader()
         self.tx = bytearray()
         self.est = Estimator()
+        self.u_i = f32(0.0)
         self.armed = False
         self.faults = 0
         self.last_rx_us = 0
@@ -336,7 +267,7 @@ class Core:
 
     @staticmethod
     def ready_line():
-        """``b"READY proto=1 fw=1.0.0\\n"``."""
+        """``b"READY proto=1 fw=1.1.0 minor=2\\n"``."""
         return (P.version_line("READY") + "\n").encode("ascii")
 
     # -- host side ---------------------------------------------------------------------------
@@ -386,7 +317,28 @@ class Core:
             st = self.stats
             return self._reply(f"STAT ovr={st.ovr} maxus={st.maxus} rxerr={st.rxerr} "
                                f"frames={st.frames}")
-        if key == "K":
+        if key == "CTRL":
+            return self._reply(f"CTRL est={s.est} int={'ON' if s.integral else 'OFF'} "
+                               f"ui={round_i16(self.u_i * _E3)}")
+        if key in ("MODE", "EST", "INT") or key.startswith("OBS "):
+            if self.armed:        # the loop's structure is fixed while armed; gains are not
+                return self._reply_err(P.CommandError(ErrorCode.STATE, "armed"))
+            if key == "MODE":
+                s.mode = a[0]
+            elif key == "EST":
+                s.est = a[0]
+                self.est.restart()
+            elif key == "INT":
+                s.integral = a[0] == "ON"
+                self.u_i = f32(0.0)
+            else:
+                s.obs.set(key[4:], a[:-1] if len(a) == 3 else a[0], a[-1])
+        elif key == "KI":
+            s.ki = f32(a[0])
+            s.ki_t = s.ki * _PERIOD_S
+        elif key == "LIM I":
+            s.i_lim = f32(a[0])
+        elif key == "K":
             s.k = [f32(v) for v in a]
         elif key == "NBAR":
             s.nbar = f32(a[0])
@@ -411,22 +363,22 @@ class Core:
         elif key == "TEL":
             s.tel_n = a[0]
             self._tel_count = 0
-        elif key == "MODE":
-            if self.armed:
-                return self._reply_err(P.CommandError(ErrorCode.STATE, "armed"))
-            s.mode = a[0]
         elif key == "START":
             if self.armed:
                 return self._reply_err(P.CommandError(ErrorCode.STATE, "not idle"))
             if s.mode == "IDLE":
                 return self._reply_err(P.CommandError(ErrorCode.STATE, "mode idle"))
+            if s.est == "OBS" and not s.obs.loaded():
+                return self._reply_err(P.CommandError(ErrorCode.STATE, "no observer"))
             self.faults = 0
             self.armed = True
             self.est.restart()
+            self.u_i = f32(0.0)             # bumpless start: the first step drives the plain law
         elif key == "STOP":
             self.armed = False
             self.faults = 0
             s.mode = "IDLE"
+            self.u_i = f32(0.0)
         return self._reply("OK")            # HB, and every accepted setting
 
     # -- control side ------------------------------------------------------------------------
@@ -452,8 +404,14 @@ class Core:
             self._next_due_us = (self._next_due_us + P.PERIOD_US) & 0xFFFFFFFF
         return True
 
+    def prepare(self):
+        """The observer's prediction for the next step, ahead of it (``Core::prepare``; the
+        sketch calls it while the ADC converts). Optional: :meth:`step` does it otherwise."""
+        if self.s.est == "OBS":
+            self.est.predict(self.s.obs)
+
     def step(self, now_us, adc, echo_us):
-        """One control period.
+        """One control period (``Core::step``: ``control()`` and ``report()``).
 
         Parameters
         ----------
@@ -474,10 +432,17 @@ class Core:
         with np.errstate(all="ignore"):
             x_m = echo_to_x(echo_us, f32(s.cal_ping_mm) * _EM3)
             th_m = tilt_angle(adc, s.cal_tilt_mv)
-            self.est.update(x_m, th_m, s.alpha)
+            if s.est == "OBS":
+                self.est.observe(x_m, th_m, s.obs)
+            else:
+                self.est.update(x_m, th_m, s.alpha)
             u = f32(0.0)
+            integrating = False
             if s.mode == "CL":
                 u = control_law(s.k, s.nbar, s.ref_m, self.est)
+                if s.integral:
+                    u = u + self.u_i
+                    integrating = True
             elif s.mode == "OL":
                 u = s.volt_v
             fault = 0
@@ -498,6 +463,10 @@ class Core:
             duty = pwm_duty(u) if self.armed else 0
             reverse = bool(self.armed and u < 0.0)
             flags = self.flags()
+            if s.est == "OBS":              # the voltage the PWM applies: the observer's input
+                self.est.applied(applied_voltage(duty, reverse))
+            if integrating and self.armed:
+                self.u_i = integrate(self.u_i, s.ki_t, s.ref_m, x_m, s.i_lim)
             frame = None
             if s.tel_n != 0:
                 self._tel_count += 1

@@ -1,5 +1,5 @@
-# rig/link.py - protocol v1.1 link constants: versions, serial speed, loop period, line and frame sizes
-"""The numbers both ends of the rig link agree on (``firmware/PROTOCOL.md``, version 1.1).
+# rig/link.py - protocol v1.2 link constants: versions, serial speed, loop period, line and frame sizes
+"""The numbers both ends of the rig link agree on (``firmware/PROTOCOL.md``, version 1.2).
 
 Versions, the serial speed, the control period and the sizes of host lines and
 telemetry frames, and the share of the link the telemetry takes at 100 Hz.
@@ -30,10 +30,12 @@ __all__ = [
 
 PROTOCOL_VERSION = 1
 """Protocol (major) version this module speaks: the ``proto=`` of ``READY``/``VER``."""
-PROTOCOL_MINOR = 1
-"""Minor version of PROTOCOL.md (1.1: the optional ``sim=`` field). Minor versions only add
-optional fields that a host of the same major version ignores, so they are not on the wire."""
-FIRMWARE_VERSION = "1.0.0"
+PROTOCOL_MINOR = 2
+"""Minor version of PROTOCOL.md this module speaks (1.1: the optional ``sim=`` field; 1.2:
+controller modes, and ``minor=`` on ``READY``/``VER``). A minor version only adds: fields a
+host of the same major version ignores, and commands a host sends only to a rig whose
+``minor=`` says it has them."""
+FIRMWARE_VERSION = "1.1.0"
 """Firmware version of the reference sketch (and of the firmware port)."""
 BAUDRATE = 115200
 """Serial speed, 8N1 (baud)."""

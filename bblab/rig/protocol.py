@@ -1,5 +1,5 @@
-# rig/protocol.py - wire protocol v1.1 in Python: one import for its link, frames, commands, replies
-"""The rig wire protocol, version 1.1, in Python: the one Python definition.
+# rig/protocol.py - wire protocol v1.2 in Python: one import for its link, frames, commands, replies
+"""The rig wire protocol, version 1.2, in Python: the one Python definition.
 
 ``firmware/PROTOCOL.md`` defines the protocol; this package of modules implements it for
 the host client (:mod:`bblab.rig.client`), the firmware port (:mod:`bblab.rig.firmware`)
@@ -12,11 +12,13 @@ name (``from bblab.rig import protocol as P``); each part lives in its own modul
   :meth:`Frame.decode` raising :class:`FrameError` with a ``reason``, :meth:`Frame.si`),
   :func:`crc8`, :class:`Flag`.
 * :mod:`bblab.rig.commands`: :func:`parse_command` (the rig side's grammar and ranges,
-  raising :class:`CommandError` with the reply code), :func:`format_number` and the line
-  builders :func:`gains_line`, :func:`nbar_line` … (the host side).
+  raising :class:`CommandError` with the reply code).
+* :mod:`bblab.rig.command_lines`: :func:`format_number` and the line builders
+  :func:`gains_line`, :func:`nbar_line` …, v1.2 :func:`ki_line`, :func:`est_line`,
+  :func:`int_line`, :func:`observer_lines` (the host side).
 * :mod:`bblab.rig.replies`: :func:`version_line`, :func:`parse_reply`,
-  :func:`parse_version`, :func:`parse_hello` (the v1.1 ``sim=`` field), :func:`tag_simulated`,
-  :func:`parse_stat`.
+  :func:`parse_version`, :func:`parse_hello` (the v1.1 ``sim=`` and v1.2 ``minor=``
+  fields), :func:`tag_simulated`, :func:`parse_stat`, :func:`parse_control` (v1.2 ``CTRL``).
 * :mod:`bblab.rig.conversions`: :func:`adc_to_angle`, :func:`echo_to_position`,
   :func:`position_to_echo`, :func:`echo_valid`, :func:`pwm_duty`.
 
@@ -29,27 +31,37 @@ Examples
 
 from __future__ import annotations
 
-from .commands import (
-    DEFAULTS,
-    ERR_TEXT,
-    INTEGER_KEYS,
-    MODES,
-    RANGES,
-    Command,
-    CommandError,
-    ErrorCode,
+from .command_lines import (
     cal_line,
+    est_line,
     filt_line,
     format_number,
     gains_line,
+    int_line,
+    ki_line,
     lim_line,
     mode_line,
     nbar_line,
-    parse_command,
-    parse_number,
+    obs_line,
+    observer_lines,
     ref_line,
     tel_line,
     volt_line,
+)
+from .commands import (
+    DEFAULTS,
+    ERR_TEXT,
+    ESTIMATORS,
+    INTEGER_KEYS,
+    MODES,
+    OBSERVER_SHAPES,
+    RANGES,
+    V12_KEYS,
+    Command,
+    CommandError,
+    ErrorCode,
+    parse_command,
+    parse_number,
 )
 from .conversions import (
     ADC_MAX,
@@ -81,8 +93,10 @@ from .link import (
 )
 from .replies import (
     SIM_KINDS,
+    Control,
     Hello,
     Reply,
+    parse_control,
     parse_hello,
     parse_reply,
     parse_stat,
@@ -100,11 +114,13 @@ __all__ = [
     "ECHO_MIN_US",
     "ERR_TEXT",
     "FAULT_FLAGS",
+    "ESTIMATORS",
     "FIRMWARE_VERSION",
     "FRAME_LEN",
     "INTEGER_KEYS",
     "MAX_LINE",
     "MODES",
+    "OBSERVER_SHAPES",
     "PERIOD_S",
     "PERIOD_US",
     "PROTOCOL_MINOR",
@@ -112,14 +128,16 @@ __all__ = [
     "PWM_PER_VOLT",
     "RANGES",
     "RATE_HZ",
-    "READY_TIMEOUT_S",
     "SCALES",
+    "READY_TIMEOUT_S",
     "SIM_KINDS",
     "SPEED_OF_SOUND_MM_PER_US",
     "TILT_MV_PER_G",
+    "V12_KEYS",
     "VREF_MV",
     "Command",
     "CommandError",
+    "Control",
     "ErrorCode",
     "Flag",
     "Frame",
@@ -131,14 +149,20 @@ __all__ = [
     "crc8",
     "echo_to_position",
     "echo_valid",
+    "est_line",
     "filt_line",
     "flag_names",
     "format_number",
     "gains_line",
+    "int_line",
+    "ki_line",
     "lim_line",
     "mode_line",
     "nbar_line",
+    "obs_line",
+    "observer_lines",
     "parse_command",
+    "parse_control",
     "parse_hello",
     "parse_number",
     "parse_reply",

@@ -1,14 +1,17 @@
-# rig/replies.py - protocol v1.1 rig -> host text lines: READY/VER (and sim=), OK, ERR and STAT
-"""Rig → host text lines of protocol v1.1 (``firmware/PROTOCOL.md``), everything but frames.
+# rig/replies.py - protocol v1.2 rig -> host text lines: READY/VER (minor=, sim=), OK, ERR, STAT, CTRL
+"""Rig → host text lines of protocol v1.2 (``firmware/PROTOCOL.md``), everything but frames.
 
 * Rig side: :func:`version_line` builds the ``READY`` and ``VER`` lines;
   :func:`tag_simulated` adds the v1.1 ``sim=`` field to them on a simulated rig's wire.
 * Host side: :class:`Reply`, :func:`parse_reply`, :func:`parse_version`,
-  :func:`parse_hello` (:class:`Hello`, with ``sim``), :func:`parse_stat`.
+  :func:`parse_hello` (:class:`Hello`, with ``minor`` and ``sim``), :func:`parse_stat`,
+  :func:`parse_control` (:class:`Control`).
 
-Protocol v1.1 only adds the optional trailing ``sim=<kind>`` field to ``READY``/``VER``: a
-simulated rig says what it is (:data:`SIM_KINDS`); the real firmware never sends it, so its
-absence means a real rig, and a v1 host, which reads ``key=value`` pairs, ignores it.
+Protocol v1.1 adds the optional ``sim=<kind>`` field to ``READY``/``VER``: a simulated rig
+says what it is (:data:`SIM_KINDS`); the real firmware never sends it, so its absence means
+a real rig. Protocol v1.2 adds ``minor=2``, which the firmware sends: it tells a host that
+the controller-mode commands exist (no ``minor=``: a v1.0/v1.1 rig, which has none of them).
+A v1 host reads ``key=value`` pairs and ignores both.
 """
 
 from __future__ import annotations
@@ -16,12 +19,14 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from .link import FIRMWARE_VERSION, PROTOCOL_VERSION
+from .link import FIRMWARE_VERSION, PROTOCOL_MINOR, PROTOCOL_VERSION
 
 __all__ = [
     "SIM_KINDS",
+    "Control",
     "Hello",
     "Reply",
+    "parse_control",
     "parse_hello",
     "parse_reply",
     "parse_stat",
@@ -41,7 +46,7 @@ SIM_KINDS = {
 
 
 def version_line(keyword="VER", sim=None):
-    """``"<keyword> proto=1 fw=1.0.0"``: the ``READY`` and ``VER`` lines (no newline).
+    """``"<keyword> proto=1 fw=1.1.0 minor=2"``: the ``READY`` and ``VER`` lines (no newline).
 
     Parameters
     ----------
@@ -53,11 +58,11 @@ def version_line(keyword="VER", sim=None):
     Examples
     --------
     >>> version_line("READY")
-    'READY proto=1 fw=1.0.0'
+    'READY proto=1 fw=1.1.0 minor=2'
     >>> version_line("VER", sim="port")
-    'VER proto=1 fw=1.0.0 sim=port'
+    'VER proto=1 fw=1.1.0 minor=2 sim=port'
     """
-    line = f"{keyword} proto={PROTOCOL_VERSION} fw={FIRMWARE_VERSION}"
+    line = f"{keyword} proto={PROTOCOL_VERSION} fw={FIRMWARE_VERSION} minor={PROTOCOL_MINOR}"
     return line if sim is None else f"{line} sim={sim}"
 
 
@@ -70,8 +75,8 @@ def tag_simulated(data, sim):
 
     Examples
     --------
-    >>> tag_simulated(b"VER proto=1 fw=1.0.0\\nOK\\n", "port")
-    b'VER proto=1 fw=1.0.0 sim=port\\nOK\\n'
+    >>> tag_simulated(b"VER proto=1 fw=1.1.0 minor=2\\nOK\\n", "port")
+    b'VER proto=1 fw=1.1.0 minor=2 sim=port\\nOK\\n'
     """
     if sim is None or (b"VER " not in data and b"READY " not in data):
         return data
@@ -90,7 +95,7 @@ class Reply:
     Attributes
     ----------
     kind : str
-        ``"OK"``, ``"ERR"``, ``"VER"``, ``"READY"``, ``"STAT"`` or ``"OTHER"``.
+        ``"OK"``, ``"ERR"``, ``"VER"``, ``"READY"``, ``"STAT"``, ``"CTRL"`` or ``"OTHER"``.
     text : str
         The whole line, newline removed.
     code : int
@@ -98,7 +103,7 @@ class Reply:
     message : str
         The ``ERR`` text ('' otherwise).
     values : dict
-        ``key=value`` pairs of ``VER``/``READY``/``STAT`` (values as str).
+        ``key=value`` pairs of ``VER``/``READY``/``STAT``/``CTRL`` (values as str).
     """
 
     kind: str
@@ -145,7 +150,7 @@ def parse_reply(line):
     if word == "ERR":
         code, _, msg = rest.partition(" ")
         return Reply("ERR", text, int(code) if code.isdigit() else -1, msg, {})
-    if word in ("VER", "READY", "STAT"):
+    if word in ("VER", "READY", "STAT", "CTRL"):
         return Reply(word, text, values=dict(_KV.findall(rest)))
     return Reply("OTHER", text, values={})
 
@@ -160,8 +165,8 @@ def parse_version(line):
 
     Examples
     --------
-    >>> parse_version("READY proto=1 fw=1.0.0")
-    (1, '1.0.0')
+    >>> parse_version("READY proto=1 fw=1.1.0 minor=2")
+    (1, '1.1.0')
     """
     v = parse_reply(line).values or {}
     proto = v.get("proto")
@@ -183,12 +188,16 @@ class Hello:
     sim : str or None
         The v1.1 ``sim=`` field: what kind of simulation the rig is (:data:`SIM_KINDS`);
         None for a real rig (the field absent, or ``sim=0``).
+    minor : int
+        The v1.2 ``minor=`` field: the protocol's minor version; a line without it is from
+        a v1.0/v1.1 rig, read as 1 (v1.1 added nothing a rig sends about itself).
     """
 
     keyword: str
     protocol: int | None
     firmware: str | None
     sim: str | None = None
+    minor: int = 1
 
     @property
     def simulated(self):
@@ -207,16 +216,18 @@ def parse_hello(line):
     Examples
     --------
     >>> parse_hello("READY proto=1 fw=1.0.0")
-    Hello(keyword='READY', protocol=1, firmware='1.0.0', sim=None)
-    >>> parse_hello("VER proto=1 fw=1.0.0 sim=fil").simulated
-    True
+    Hello(keyword='READY', protocol=1, firmware='1.0.0', sim=None, minor=1)
+    >>> parse_hello("VER proto=1 fw=1.1.0 minor=2 sim=fil")
+    Hello(keyword='VER', protocol=1, firmware='1.1.0', sim='fil', minor=2)
     """
     r = parse_reply(line)
     if r.kind not in ("READY", "VER"):
         raise ValueError(f"not a READY or VER line: {r.text!r}")
     proto, fw = parse_version(line)
     sim = r.values.get("sim")
-    return Hello(r.kind, proto, fw, None if sim in (None, "0") else sim)
+    minor = r.values.get("minor", "")
+    return Hello(r.kind, proto, fw, None if sim in (None, "0") else sim,
+                 int(minor) if minor.isdigit() else 1)
 
 
 def parse_stat(line):
@@ -237,3 +248,44 @@ def parse_stat(line):
     if r.kind != "STAT" or not all(k in r.values and r.values[k].isdigit() for k in keys):
         raise ValueError(f"not a STAT line: {r.text!r}")
     return {k: int(r.values[k]) for k in keys}
+
+
+@dataclass(frozen=True)
+class Control:
+    """The v1.2 ``CTRL`` reply: the controller's mode and its integral term.
+
+    Attributes
+    ----------
+    estimator : str
+        ``"FD"`` (filtered differences) or ``"OBS"`` (the observer).
+    integral : bool
+        Integral action on.
+    integral_V : float
+        The integral term u_I (V, the wire's mV).
+    """
+
+    estimator: str
+    integral: bool
+    integral_V: float
+
+
+def parse_control(line):
+    """The fields of a ``CTRL`` reply (v1.2).
+
+    Raises
+    ------
+    ValueError
+        Not a ``CTRL`` line with ``est``, ``int`` and ``ui``.
+
+    Examples
+    --------
+    >>> parse_control("CTRL est=OBS int=ON ui=-125")
+    Control(estimator='OBS', integral=True, integral_V=-0.125)
+    """
+    r = parse_reply(line)
+    v = r.values
+    ui = v.get("ui", "")
+    if (r.kind != "CTRL" or v.get("est") not in ("FD", "OBS") or v.get("int") not in ("ON", "OFF")
+            or not ui.lstrip("-").isdigit()):
+        raise ValueError(f"not a CTRL line: {r.text!r}")
+    return Control(v["est"], v["int"] == "ON", int(ui) / 1000.0)

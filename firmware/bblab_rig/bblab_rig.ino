@@ -1,6 +1,6 @@
 // bblab_rig.ino - reference sketch for the ball-and-beam rig (Arduino Uno + motor shield).
 //
-// Wire protocol: firmware/PROTOCOL.md (version 1). Pinout: pins.h. All rig logic (parser,
+// Wire protocol: firmware/PROTOCOL.md (version 1.2). Pinout: pins.h. All rig logic (parser,
 // controller, safety, telemetry) is in rig_core.h, plain C++ that is also compiled and
 // tested on the host (tests/firmware/). This file only does the hardware: UART, ADC, the
 // PING timing, PWM, the 100 Hz schedule and the AVR watchdog.
@@ -97,10 +97,40 @@ static void ping_setup() {
   PCICR |= _BV(digitalPinToPCICRbit(BBLAB_PIN_PING));
 }
 
+// ---- tilt ADC: analogRead() split in two, so the control step computes while the ADC
+// converts (13 ADC clocks at 16 MHz/128 = 104 µs) instead of waiting for it.
+static void adc_start() {
+  ADMUX = (uint8_t)((DEFAULT << 6) | (BBLAB_TILT_ADC & 0x07));   // AVcc reference, as analogRead
+  ADCSRA |= _BV(ADSC);
+}
+
+static uint16_t adc_finish() {
+  while (ADCSRA & _BV(ADSC)) {
+  }
+  uint8_t lo = ADCL;                // ADCL first: it locks ADCH until read
+  uint8_t hi = ADCH;
+  return (uint16_t)((hi << 8) | lo);
+}
+
 // ---- motor: PWM duty on PWM A, direction pin high for u < 0.
+// Straight to the registers (digitalWrite and analogWrite take about 250 cycles a step): the
+// direction pin through its cached port and mask; a PWM on D3 (OC2B, both shields) through
+// OCR2B with the timer driving the pin, which in Timer2's phase-correct mode holds it low at
+// 0 and high at 255, as analogWrite does. Another PWM pin goes through analogWrite.
+static volatile uint8_t* dir_out;
+static uint8_t dir_mask;
+
 static void motor_apply(uint8_t duty, bool reverse) {
-  digitalWrite(BBLAB_PIN_DIR, reverse ? HIGH : LOW);
+  if (reverse) {
+    *dir_out |= dir_mask;
+  } else {
+    *dir_out &= (uint8_t)~dir_mask;
+  }
+#if BBLAB_PIN_PWM == 3
+  OCR2B = duty;
+#else
   analogWrite(BBLAB_PIN_PWM, duty);
+#endif
 }
 
 static void motor_setup() {
@@ -108,6 +138,12 @@ static void motor_setup() {
   digitalWrite(BBLAB_PIN_PWM, LOW);
   pinMode(BBLAB_PIN_DIR, OUTPUT);
   digitalWrite(BBLAB_PIN_DIR, LOW);
+  dir_out = portOutputRegister(digitalPinToPort(BBLAB_PIN_DIR));
+  dir_mask = digitalPinToBitMask(BBLAB_PIN_DIR);
+#if BBLAB_PIN_PWM == 3
+  OCR2B = 0;
+  TCCR2A |= _BV(COM2B1);            // non-inverting PWM on OC2B (init() set up Timer2)
+#endif
 #if BBLAB_PIN_BRAKE >= 0
   pinMode(BBLAB_PIN_BRAKE, OUTPUT);
   digitalWrite(BBLAB_PIN_BRAKE, LOW);
@@ -143,7 +179,7 @@ void setup() {
   *probe_out &= (uint8_t)~probe_mask;
   ping_setup();
   Serial.begin(BBLAB_BAUD);
-  char banner[32];
+  char banner[40];
   uint8_t n = bbrig::Core::ready_line(banner);
   Serial.write((const uint8_t*)banner, n);
   wdt_enable(WDTO_250MS);           // a hung loop resets the board, and a reset stops the motor
@@ -159,11 +195,15 @@ void loop() {
   if (!core.due(now)) return;
   *probe_out |= probe_mask;         // the control step: sense, compute, actuate, encode
   uint16_t echo = ping_take();
+  adc_start();
   ping_trigger();
-  uint16_t adc = (uint16_t)analogRead(BBLAB_TILT_ADC);
+  core.prepare();                   // the observer's prediction while the ADC converts
+  uint16_t adc = adc_finish();
   bbrig::StepOut out;
-  core.step(now, adc, echo, &out);
+  core.control(now, adc, echo, &out);
   motor_apply(out.duty, out.reverse);
   core.step_done(micros() - now);
   *probe_out &= (uint8_t)~probe_mask;
+  core.report(&out);                // the frame as text (about 1 600 cycles), after the
+                                    // motor is driven and outside the timed step
 }

@@ -6,6 +6,7 @@
 
 #include <stdint.h>
 
+#include "number.h"
 #include "protocol.h"
 
 namespace bbrig {
@@ -51,95 +52,6 @@ class LineReader {
 };
 
 // ---------------------------------------------------------------------------------------
-// Numbers: exactly [+-]?[0-9]+(\.[0-9]+)? (no exponent). Up to 9 significant digits are
-// kept exactly in a uint32 mantissa, the rest only move the decimal exponent; the float is
-// mantissa * 10^exp, so host and AVR get the same bits.
-
-inline bool is_digit(char c) { return c >= '0' && c <= '9'; }
-
-inline float pow10_pos(uint8_t e) {   // 10^e for e >= 0, by repeated multiplication
-  float r = 1.0f;
-  while (e--) r *= 10.0f;
-  return r;
-}
-
-// Parse s[0..n) as a decimal number into *out. Returns false on a syntax error.
-inline bool parse_number(const char* s, uint8_t n, float* out) {
-  uint8_t i = 0;
-  bool neg = false;
-  if (i < n && (s[i] == '+' || s[i] == '-')) {
-    neg = (s[i] == '-');
-    ++i;
-  }
-  uint32_t mant = 0;
-  uint8_t sig = 0;        // significant digits kept in mant
-  int16_t exp10 = 0;      // value = mant * 10^exp10
-  uint8_t int_digits = 0;
-  for (; i < n && is_digit(s[i]); ++i) {
-    ++int_digits;
-    uint8_t d = (uint8_t)(s[i] - '0');
-    if (sig < 9) {
-      mant = mant * 10u + d;
-      if (mant != 0) ++sig;
-    } else {
-      ++exp10;           // dropped integer digit
-    }
-  }
-  if (int_digits == 0) return false;
-  if (i < n) {
-    if (s[i] != '.') return false;
-    ++i;
-    uint8_t frac_digits = 0;
-    for (; i < n && is_digit(s[i]); ++i) {
-      ++frac_digits;
-      uint8_t d = (uint8_t)(s[i] - '0');
-      if (sig < 9) {
-        mant = mant * 10u + d;
-        if (mant != 0) ++sig;
-        --exp10;
-      }
-    }
-    if (frac_digits == 0 || i < n) return false;
-  }
-  // A 40-character line keeps exp10 within -38..29, so neither branch can overflow; the
-  // clamps only make that explicit.
-  float v = (float)mant;
-  if (mant != 0) {
-    if (exp10 > 0) {
-      v *= pow10_pos((uint8_t)(exp10 > 29 ? 29 : exp10));
-    } else if (exp10 < 0) {
-      v /= pow10_pos((uint8_t)(exp10 < -38 ? 38 : -exp10));
-    }
-  }
-  *out = neg ? -v : v;
-  return true;
-}
-
-// Parse s[0..n) as an integer [+-]?[0-9]+ into *out, saturating at +-2^31-1 (far out of
-// every range, so a huge value is "out of range", not "bad argument").
-inline bool parse_int(const char* s, uint8_t n, int32_t* out) {
-  uint8_t i = 0;
-  bool neg = false;
-  if (i < n && (s[i] == '+' || s[i] == '-')) {
-    neg = (s[i] == '-');
-    ++i;
-  }
-  if (i >= n) return false;
-  int32_t v = 0;
-  for (; i < n; ++i) {
-    if (!is_digit(s[i])) return false;
-    int32_t d = s[i] - '0';
-    if (v > (INT32_MAX - d) / 10) {
-      v = INT32_MAX;
-    } else {
-      v = v * 10 + d;
-    }
-  }
-  *out = neg ? -v : v;
-  return true;
-}
-
-// ---------------------------------------------------------------------------------------
 // Commands.
 
 enum CmdId : uint8_t {
@@ -147,11 +59,15 @@ enum CmdId : uint8_t {
   kCmdVer, kCmdK, kCmdNbar, kCmdRef, kCmdMode, kCmdVolt,
   kCmdLimV, kCmdLimTh, kCmdLimWdg, kCmdLimEcho,
   kCmdCalTilt, kCmdCalPing, kCmdFilt, kCmdTel,
-  kCmdStart, kCmdStop, kCmdHb, kCmdStat
+  kCmdStart, kCmdStop, kCmdHb, kCmdStat,
+  // v1.2: controller modes
+  kCmdCtrl, kCmdEst, kCmdInt, kCmdKi, kCmdLimI, kCmdObsPhi, kCmdObsGam, kCmdObsL
 };
 
 // A parsed command. err != kOk means it is refused with that code (1..4 here; 5 is decided
-// by the rig's state). f[] holds float arguments, i the integer one, mode the MODE word.
+// by the rig's state). f[] holds float arguments, i the integer one (for OBS the flat index
+// of the entry: row*4+col of PHI, row of GAM, row*2+col of L), mode the chosen word
+// (MODE: Mode; EST: Est; INT: 0 off, 1 on).
 struct Command {
   uint8_t id;
   uint8_t err;
@@ -193,11 +109,55 @@ inline uint8_t split_words(const char* s, uint8_t n, Word* w) {
   return count;
 }
 
+// Ranges of the number arguments, checked on the number as written (number.h) and on the
+// float the rig keeps (PROTOCOL.md "Numbers and ranges").
+enum Range : uint8_t {
+  kRangeGain,    // |v| <= 100000: K, NBAR, KI, OBS entries
+  kRangeRef,     // |v| <= 0.5 m
+  kRangeVolt,    // |v| <= 12 V
+  kRangeFilt,    // 0 <= v < 1
+  kRangeVlim,    // 0 < v <= 12 V: LIM V, LIM I
+  kRangeThlim    // 0 < v <= 1.5 rad
+};
+
+inline bool in_range(const Number& x, uint8_t r) {
+  switch (r) {
+    case kRangeGain: return within_abs(x, 1, 5);
+    case kRangeRef: return within_abs(x, 5, -1);
+    case kRangeVolt: return within_abs(x, 12, 0);
+    case kRangeFilt: return (!x.neg || is_zero(x)) && cmp_magnitude(x, 1, 0) < 0 && x.v < 1.0f;
+    case kRangeVlim: return positive_upto(x, 12, 0);
+    default: return positive_upto(x, 15, -1);
+  }
+}
+
 namespace detail {
 
 inline uint8_t int_arg(const Word& w, int32_t lo, int32_t hi, int32_t* out) {
   if (!parse_int(w.p, w.n, out)) return kErrBadArg;
   return (*out < lo || *out > hi) ? (uint8_t)kErrRange : (uint8_t)kOk;
+}
+
+// n number words into c->f[], then their range: syntax errors (2) before range errors (3).
+inline void num_args(const Word* w, uint8_t n, uint8_t range, Command* c) {
+  Number x[4];
+  for (uint8_t k = 0; k < n; ++k) {
+    if (!parse_number(w[k].p, w[k].n, &x[k])) {
+      c->err = kErrBadArg;
+      return;
+    }
+    c->f[k] = x[k].v;
+  }
+  for (uint8_t k = 0; k < n; ++k) {
+    if (!in_range(x[k], range)) c->err = kErrRange;
+  }
+}
+
+// The index of w among the n words of `names`, or n when it is none of them.
+inline uint8_t choice(const Word& w, const char* const* names, uint8_t n) {
+  uint8_t k = 0;
+  while (k < n && !word_is(w, names[k])) ++k;
+  return k;
 }
 
 }  // namespace detail
@@ -209,7 +169,7 @@ inline Command parse_command(const char* s, uint8_t n) {
   c.err = kOk;
   c.f[0] = c.f[1] = c.f[2] = c.f[3] = 0.0f;
   c.i = 0;
-  c.mode = kModeIdle;
+  c.mode = 0;
   Word w[kMaxWords];
   uint8_t nw = split_words(s, n, w);
   const Word& kw = w[0];
@@ -221,7 +181,7 @@ inline Command parse_command(const char* s, uint8_t n) {
     uint8_t id;
   };
   static const Plain kPlain[] = {{"VER", kCmdVer}, {"START", kCmdStart}, {"STOP", kCmdStop},
-                                 {"HB", kCmdHb}, {"STAT", kCmdStat}};
+                                 {"HB", kCmdHb}, {"STAT", kCmdStat}, {"CTRL", kCmdCtrl}};
   for (uint8_t k = 0; k < sizeof(kPlain) / sizeof(kPlain[0]); ++k) {
     if (word_is(kw, kPlain[k].name)) {
       c.id = kPlain[k].id;
@@ -234,54 +194,61 @@ inline Command parse_command(const char* s, uint8_t n) {
     c.id = kCmdK;
     if (nargs != 4) {
       c.err = kErrBadArg;
-      return c;
-    }
-    for (uint8_t k = 0; k < 4; ++k) {
-      if (!parse_number(w[k + 1].p, w[k + 1].n, &c.f[k])) {
-        c.err = kErrBadArg;
-        return c;
-      }
+    } else {
+      detail::num_args(w + 1, 4, kRangeGain, &c);
     }
     return c;
   }
 
-  // One-argument keywords.
-  if (word_is(kw, "NBAR") || word_is(kw, "REF") || word_is(kw, "VOLT") || word_is(kw, "FILT")) {
-    c.id = word_is(kw, "NBAR") ? kCmdNbar
-         : word_is(kw, "REF")  ? kCmdRef
-         : word_is(kw, "VOLT") ? kCmdVolt
-                               : kCmdFilt;
-    if (nargs != 1 || !parse_number(w[1].p, w[1].n, &c.f[0])) {
-      c.err = kErrBadArg;
+  // One-number keywords.
+  struct One {
+    const char* name;
+    uint8_t id;
+    uint8_t range;
+  };
+  static const One kOne[] = {{"NBAR", kCmdNbar, kRangeGain}, {"REF", kCmdRef, kRangeRef},
+                             {"VOLT", kCmdVolt, kRangeVolt}, {"FILT", kCmdFilt, kRangeFilt},
+                             {"KI", kCmdKi, kRangeGain}};
+  for (uint8_t k = 0; k < sizeof(kOne) / sizeof(kOne[0]); ++k) {
+    if (word_is(kw, kOne[k].name)) {
+      c.id = kOne[k].id;
+      if (nargs != 1) {
+        c.err = kErrBadArg;
+      } else {
+        detail::num_args(w + 1, 1, kOne[k].range, &c);
+      }
       return c;
     }
-    float v = c.f[0];
-    if (c.id == kCmdRef && !(v >= -0.5f && v <= 0.5f)) c.err = kErrRange;
-    if (c.id == kCmdFilt && !(v >= 0.0f && v < 1.0f)) c.err = kErrRange;
-    return c;
   }
   if (word_is(kw, "TEL")) {
     c.id = kCmdTel;
     c.err = (nargs != 1) ? (uint8_t)kErrBadArg : detail::int_arg(w[1], 0, 100, &c.i);
     return c;
   }
-  if (word_is(kw, "MODE")) {
-    c.id = kCmdMode;
-    if (nargs != 1) {
-      c.err = kErrBadArg;
-    } else if (word_is(w[1], "IDLE")) {
-      c.mode = kModeIdle;
-    } else if (word_is(w[1], "CL")) {
-      c.mode = kModeClosedLoop;
-    } else if (word_is(w[1], "OL")) {
-      c.mode = kModeOpenLoop;
-    } else {
-      c.err = kErrBadArg;
+
+  // One-word choices: MODE IDLE|CL|OL, EST FD|OBS, INT OFF|ON.
+  static const char* const kModes[] = {"IDLE", "CL", "OL"};
+  static const char* const kEsts[] = {"FD", "OBS"};
+  static const char* const kInts[] = {"OFF", "ON"};
+  struct Choice {
+    const char* name;
+    uint8_t id;
+    const char* const* words;
+    uint8_t n;
+  };
+  static const Choice kChoice[] = {{"MODE", kCmdMode, kModes, 3}, {"EST", kCmdEst, kEsts, 2},
+                                   {"INT", kCmdInt, kInts, 2}};
+  for (uint8_t k = 0; k < sizeof(kChoice) / sizeof(kChoice[0]); ++k) {
+    if (word_is(kw, kChoice[k].name)) {
+      c.id = kChoice[k].id;
+      c.mode = (nargs == 1) ? detail::choice(w[1], kChoice[k].words, kChoice[k].n)
+                            : kChoice[k].n;
+      if (c.mode >= kChoice[k].n) c.err = kErrBadArg;
+      return c;
     }
-    return c;
   }
 
-  // Two-word keywords: LIM V|TH|WDG|ECHO x, CAL TILT|PING x.
+  // Two-word keywords: LIM V|TH|I|WDG|ECHO x, CAL TILT|PING x.
   bool lim = word_is(kw, "LIM");
   if (lim || word_is(kw, "CAL")) {
     c.id = lim ? kCmdLimV : kCmdCalTilt;   // provisional, refined below
@@ -291,15 +258,9 @@ inline Command parse_command(const char* s, uint8_t n) {
     }
     const Word& sub = w[1];
     const Word& arg = w[2];
-    if (lim && (word_is(sub, "V") || word_is(sub, "TH"))) {
-      bool volts = word_is(sub, "V");
-      c.id = volts ? kCmdLimV : kCmdLimTh;
-      if (!parse_number(arg.p, arg.n, &c.f[0])) {
-        c.err = kErrBadArg;
-        return c;
-      }
-      float hi = volts ? 12.0f : 1.5f;
-      if (!(c.f[0] > 0.0f && c.f[0] <= hi)) c.err = kErrRange;
+    if (lim && (word_is(sub, "V") || word_is(sub, "TH") || word_is(sub, "I"))) {
+      c.id = word_is(sub, "V") ? kCmdLimV : word_is(sub, "TH") ? kCmdLimTh : kCmdLimI;
+      detail::num_args(&arg, 1, c.id == kCmdLimTh ? kRangeThlim : kRangeVlim, &c);
       return c;
     }
     if (lim && word_is(sub, "WDG")) {
@@ -323,6 +284,42 @@ inline Command parse_command(const char* s, uint8_t n) {
       return c;
     }
     c.err = kErrBadArg;
+    return c;
+  }
+
+  // The observer's matrices, one entry a line: OBS PHI i j v, OBS GAM i v, OBS L i j v.
+  if (word_is(kw, "OBS")) {
+    c.id = kCmdObsPhi;   // provisional
+    uint8_t nidx = 0;    // index words after the matrix name
+    uint8_t cols = 1;
+    if (nargs >= 1 && word_is(w[1], "PHI")) {
+      nidx = 2;
+      cols = 4;
+    } else if (nargs >= 1 && word_is(w[1], "GAM")) {
+      c.id = kCmdObsGam;
+      nidx = 1;
+    } else if (nargs >= 1 && word_is(w[1], "L")) {
+      c.id = kCmdObsL;
+      nidx = 2;
+      cols = 2;
+    }
+    if (nidx == 0 || nargs != nidx + 2) {
+      c.err = kErrBadArg;
+      return c;
+    }
+    int32_t idx[2] = {0, 0};
+    uint8_t ierr = kOk;
+    for (uint8_t k = 0; k < nidx; ++k) {
+      uint8_t e = detail::int_arg(w[2 + k], 0, k == 0 ? 3 : (int32_t)(cols - 1), &idx[k]);
+      if (e == kErrBadArg) {
+        c.err = kErrBadArg;
+        return c;
+      }
+      if (e != kOk) ierr = e;
+    }
+    detail::num_args(&w[2 + nidx], 1, kRangeGain, &c);
+    if (c.err == kOk) c.err = ierr;
+    c.i = idx[0] * cols + idx[1];
     return c;
   }
 

@@ -5,15 +5,19 @@
 //   Core core;
 //   core.rx(byte, now_us);            // every received byte; replies queue in core.tx()
 //   if (core.due(now_us)) {           // fixed-rate scheduler, counts late starts
-//     core.step(now_us, adc, echo_us, &out);   // out.duty/out.reverse drive the motor
+//     core.prepare();                 // optional: the observer's prediction, e.g. while
+//                                     // the ADC converts (control() does it otherwise)
+//     core.control(now_us, adc, echo_us, &out);   // out.duty/out.reverse drive the motor
 //     core.step_done(duration_us);    // longest step, overruns
+//     core.report(&out);              // the step's telemetry frame as text, into tx()
 //   }
+// (core.step() is control() and report() in one call.)
 //   drain core.tx() into the UART as far as it has room: replies and frames, in order.
 //
 // Replies and telemetry frames share one byte queue, so a frame can never land inside a
 // half-sent reply; a frame that does not fit the queue whole is skipped (its seq is used).
 //
-// Protocol: firmware/PROTOCOL.md (version 1).
+// Protocol: firmware/PROTOCOL.md (version 1.2).
 #ifndef BBLAB_RIG_CORE_H
 #define BBLAB_RIG_CORE_H
 
@@ -33,6 +37,8 @@ namespace bbrig {
 struct Settings {
   Gains gains;            // K (4) and NBAR
   float ref_m;            // REF, m
+  float nbar_ref;         // NBAR * REF, V (the law's feedforward, computed when either is set)
+  float fd_b;             // (1 - FILT) / T, 1/s (computed when FILT is set)
   float volt_v;           // VOLT, V (open loop)
   float v_lim;            // LIM V, V
   float th_lim;           // LIM TH, rad
@@ -41,23 +47,45 @@ struct Settings {
   uint16_t echo_max_us;   // LIM ECHO, µs
   uint16_t cal_tilt_mv;   // CAL TILT, mV
   uint16_t cal_ping_mm;   // CAL PING, mm
+  float ping_m;           // CAL PING in m, (float)mm * 1e-3 (computed once, not every step)
+  float tilt_mv;          // CAL TILT as a float
   uint8_t tel_n;          // TEL
   uint8_t mode;           // MODE (Mode)
+  // v1.2 controller modes
+  uint8_t est;            // EST (Est)
+  bool integral;          // INT ON
+  float ki;               // KI, V/(m s)
+  float ki_t;             // KI * T, V/m per period
+  float i_lim;            // LIM I, V
+  ObserverGains obs;      // OBS PHI/GAM/L
 
   void set_defaults() {
     for (uint8_t k = 0; k < 4; ++k) gains.k[k] = 0.0f;
     gains.nbar = 0.0f;
     ref_m = 0.0f;
+    nbar_ref = 0.0f;
     volt_v = 0.0f;
     v_lim = 12.0f;
     th_lim = 1.0f;
     alpha = 0.5f;
+    fd_b = (1.0f - alpha) * kPeriodHz;
     wdg_ms = 250;
     echo_max_us = 6000;
     cal_tilt_mv = 2400;
     cal_ping_mm = 500;
+    calibrated();
     tel_n = 0;
     mode = kModeIdle;
+    est = kEstFd;
+    integral = false;
+    ki = ki_t = 0.0f;
+    i_lim = 3.0f;
+    obs.clear();
+  }
+
+  void calibrated() {
+    ping_m = (float)cal_ping_mm * 1.0e-3f;
+    tilt_mv = (float)cal_tilt_mv;
   }
 };
 
@@ -78,7 +106,8 @@ struct StepOut {
   uint8_t fault;      // the fault flag that tripped in this step, or 0
   bool has_frame;     // a telemetry frame was due: frame[0..kFrameLen)
   bool frame_queued;  // ... and went into tx() (false: skipped, no room)
-  const char* frame;  // points into the core; valid until the next step
+  const char* frame;  // the frame's bytes (in the queue, or in the core when skipped): valid
+                      // until the queue is drained or written to
 };
 
 // Reply/frame queue: a frame (54) plus the longest reply (72), with room to spare.
@@ -95,6 +124,7 @@ class Core {
     lines_.clear();
     tx_.clear();
     est_.restart();
+    u_i_ = 0.0f;
     armed_ = false;
     faults_ = 0;
     last_rx_us_ = 0;
@@ -158,16 +188,38 @@ class Core {
     return true;
   }
 
-  // One control period: board time now_us (µs), raw tilt ADC (counts), PING echo of the
-  // previous trigger (µs, 0 = none).
+  // The part of the next step that needs no sensor reading (the observer's prediction);
+  // optional, step() does it when it was not called.
+  void prepare() {
+    if (s_.est == kEstObs) est_.predict(s_.obs);
+  }
+
+  // One control period, control() and report() in one call.
   void step(uint32_t now_us, uint16_t adc, uint16_t echo_us, StepOut* out) {
-    float x_m = echo_to_x(echo_us, (float)s_.cal_ping_mm * 1.0e-3f);
-    float th_m = tilt_angle(adc, (float)s_.cal_tilt_mv);
-    est_.update(x_m, th_m, s_.alpha);
+    control(now_us, adc, echo_us, out);
+    report(out);
+  }
+
+  // The control of one period: board time now_us (µs), raw tilt ADC (counts), PING echo of
+  // the previous trigger (µs, 0 = none). Decides the motor output and, when a frame is due,
+  // its values (report() writes it).
+  void control(uint32_t now_us, uint16_t adc, uint16_t echo_us, StepOut* out) {
+    float x_m = echo_to_x(echo_us, s_.ping_m);
+    float th_m = tilt_angle(adc, s_.tilt_mv);
+    if (s_.est == kEstObs) {
+      est_.observe(x_m, th_m, s_.obs);
+    } else {
+      est_.update(x_m, th_m, s_.alpha, s_.fd_b);
+    }
 
     float u = 0.0f;
+    bool integrating = false;
     if (s_.mode == kModeClosedLoop) {
-      u = control_law(s_.gains, s_.ref_m, est_);
+      u = control_law(s_.nbar_ref, s_.gains, est_);
+      if (s_.integral) {
+        u = u + u_i_;
+        integrating = true;
+      }
     } else if (s_.mode == kModeOpenLoop) {
       u = s_.volt_v;
     }
@@ -194,13 +246,18 @@ class Core {
     out->duty = armed_ ? pwm_duty(u) : (uint8_t)0;
     out->reverse = armed_ && pwm_reverse(u);
     out->flags = flags();
+    if (s_.est == kEstObs) {   // the voltage the PWM applies: the observer's next input
+      float ua = (float)out->duty * kVoltPerPwm;
+      est_.applied(out->reverse ? -ua : ua);
+    }
+    if (integrating && armed_) u_i_ = integrate(u_i_, s_.ki_t, s_.ref_m, x_m, s_.i_lim);
 
     out->has_frame = false;
     out->frame_queued = false;
     out->frame = frame_;
     if (s_.tel_n != 0 && ++tel_count_ >= s_.tel_n) {
       tel_count_ = 0;
-      Frame f;
+      Frame& f = pending_;
       f.seq = seq_++;
       f.t_us = now_us;
       f.adc = adc;
@@ -208,20 +265,34 @@ class Core {
       f.xm = wire_x(x_m);
       f.thm = wire_th(th_m);
       // x^ and theta^ are the measurements here; skip converting the same float twice.
-      f.x = (est_.x == x_m) ? f.xm : wire_x(est_.x);
+      bool fd = s_.est == kEstFd;
+      f.x = fd ? f.xm : wire_x(est_.x);
       f.xd = wire_xd(est_.xd);
-      f.th = (est_.th == th_m) ? f.thm : wire_th(est_.th);
+      f.th = fd ? f.thm : wire_th(est_.th);
       f.thd = wire_thd(est_.thd);
       f.u = wire_u(u);
       f.flags = out->flags;
-      encode_frame(f, frame_);
       out->has_frame = true;
       ovr_pending_ = false;   // reported in this frame
-      if (tx_.push(frame_, kFrameLen)) {
-        out->frame_queued = true;
-        ++stats_.frames;
-      }
     }
+  }
+
+  // The frame of the last control() (if one was due) as text into tx(), whole or not at all
+  // (skipped when it does not fit: its seq is used anyway). The sketch calls it after the
+  // motor is driven; nothing may reach rx() in between.
+  void report(StepOut* out) {
+    if (!out->has_frame) return;
+    char* dst = tx_.tail_run(kFrameLen);   // straight into the queue when it fits in one
+    if (dst != nullptr) {                  // piece (it does when the queue is empty)
+      encode_frame(pending_, dst);
+      tx_.commit(kFrameLen);
+      out->frame = dst;
+      out->frame_queued = true;
+    } else {
+      encode_frame(pending_, frame_);
+      out->frame_queued = tx_.push(frame_, kFrameLen);
+    }
+    if (out->frame_queued) ++stats_.frames;
   }
 
   // The step that began at the last due() took duration_us in all.
@@ -237,6 +308,7 @@ class Core {
   const Settings& settings() const { return s_; }
   const Stats& stats() const { return stats_; }
   const Estimator& estimate() const { return est_; }
+  float integral_term() const { return u_i_; }
   bool armed() const { return armed_; }
   uint8_t faults() const { return faults_; }
   uint8_t flags() const {
@@ -248,7 +320,8 @@ class Core {
     return f;
   }
 
-  // Startup banner "READY proto=1 fw=1.0.0\n" into buf (>= 32 bytes); returns its length.
+  // Startup banner "READY proto=1 fw=1.1.0 minor=2\n" into buf (>= 40 bytes); returns its
+  // length.
   static uint8_t ready_line(char* buf) {
     char* p = put_str(buf, "READY");
     p = put_str(p, kVersionTail);
@@ -298,29 +371,79 @@ class Core {
         reply(buf);
         return;
       }
+      case kCmdCtrl: {   // v1.2: "CTRL est=FD|OBS int=OFF|ON ui=<mV>"
+        char buf[kMaxReply];
+        char* p = put_str(buf, s_.est == kEstObs ? "CTRL est=OBS" : "CTRL est=FD");
+        p = put_str(p, s_.integral ? " int=ON ui=" : " int=OFF ui=");
+        int16_t mv = wire_u(u_i_);
+        if (mv < 0) *p++ = '-';
+        p = put_u32(p, (uint32_t)(mv < 0 ? -(int32_t)mv : (int32_t)mv));
+        *p = '\0';
+        reply(buf);
+        return;
+      }
       case kCmdK:
         for (uint8_t k = 0; k < 4; ++k) s_.gains.k[k] = c.f[k];
         break;
-      case kCmdNbar: s_.gains.nbar = c.f[0]; break;
-      case kCmdRef: s_.ref_m = c.f[0]; break;
+      case kCmdNbar:
+        s_.gains.nbar = c.f[0];
+        s_.nbar_ref = s_.gains.nbar * s_.ref_m;
+        break;
+      case kCmdRef:
+        s_.ref_m = c.f[0];
+        s_.nbar_ref = s_.gains.nbar * s_.ref_m;
+        break;
       case kCmdVolt: s_.volt_v = c.f[0]; break;
-      case kCmdFilt: s_.alpha = c.f[0]; break;
+      case kCmdFilt:
+        s_.alpha = c.f[0];
+        s_.fd_b = (1.0f - s_.alpha) * kPeriodHz;
+        break;
       case kCmdLimV: s_.v_lim = c.f[0]; break;
       case kCmdLimTh: s_.th_lim = c.f[0]; break;
       case kCmdLimWdg: s_.wdg_ms = (uint16_t)c.i; break;
       case kCmdLimEcho: s_.echo_max_us = (uint16_t)c.i; break;
-      case kCmdCalTilt: s_.cal_tilt_mv = (uint16_t)c.i; break;
-      case kCmdCalPing: s_.cal_ping_mm = (uint16_t)c.i; break;
+      case kCmdCalTilt:
+        s_.cal_tilt_mv = (uint16_t)c.i;
+        s_.calibrated();
+        break;
+      case kCmdCalPing:
+        s_.cal_ping_mm = (uint16_t)c.i;
+        s_.calibrated();
+        break;
       case kCmdTel:
         s_.tel_n = (uint8_t)c.i;
         tel_count_ = 0;
         break;
+      case kCmdKi:
+        s_.ki = c.f[0];
+        s_.ki_t = c.f[0] * kPeriodS;
+        break;
+      case kCmdLimI: s_.i_lim = c.f[0]; break;
       case kCmdMode:
-        if (armed_) {
+      case kCmdEst:
+      case kCmdInt:
+      case kCmdObsPhi:
+      case kCmdObsGam:
+      case kCmdObsL:
+        if (armed_) {   // the loop's structure is fixed while armed; gains are not
           reply_state_err("ERR 5 armed");
           return;
         }
-        s_.mode = c.mode;
+        if (c.id == kCmdMode) {
+          s_.mode = c.mode;
+        } else if (c.id == kCmdEst) {
+          s_.est = c.mode;
+          est_.restart();
+        } else if (c.id == kCmdInt) {
+          s_.integral = c.mode != 0;
+          u_i_ = 0.0f;
+        } else if (c.id == kCmdObsPhi) {
+          s_.obs.set_phi((uint8_t)c.i, c.f[0]);
+        } else if (c.id == kCmdObsGam) {
+          s_.obs.set_gam((uint8_t)c.i, c.f[0]);
+        } else {
+          s_.obs.set_l((uint8_t)c.i, c.f[0]);
+        }
         break;
       case kCmdStart:
         if (armed_) {
@@ -331,14 +454,20 @@ class Core {
           reply_state_err("ERR 5 mode idle");
           return;
         }
+        if (s_.est == kEstObs && !s_.obs.loaded()) {
+          reply_state_err("ERR 5 no observer");
+          return;
+        }
         faults_ = 0;
         armed_ = true;
         est_.restart();
+        u_i_ = 0.0f;   // bumpless start: the first step drives the plain law
         break;
       case kCmdStop:
         armed_ = false;
         faults_ = 0;
         s_.mode = kModeIdle;
+        u_i_ = 0.0f;
         break;
       case kCmdHb:
       default:
@@ -352,6 +481,8 @@ class Core {
   LineReader lines_;
   TxQueue<kTxQueue> tx_;
   Estimator est_;
+  float u_i_;   // integral term, V
+  Frame pending_;   // the values of the frame control() decided, for report()
   char frame_[kFrameLen];
   uint32_t last_rx_us_;
   uint32_t next_due_us_;

@@ -5,6 +5,7 @@
 #include <math.h>
 #include <stdint.h>
 
+#include "convert.h"
 #include "protocol.h"
 
 namespace bbrig {
@@ -25,8 +26,8 @@ struct SafetyInputs {
 inline uint8_t check_safety(const SafetyInputs& in) {
   if (in.since_rx_us > (uint32_t)in.wdg_ms * 1000u) return kFlagWdg;
   if (in.echo_us < kEchoMinUs || in.echo_us > in.echo_max_us) return kFlagBall;
-  if (!(fabsf(in.th_meas) <= in.th_lim)) return kFlagAngle;
-  if (!(fabsf(in.u) <= in.v_lim)) return kFlagVlim;
+  if (!abs_le(in.th_meas, in.th_lim)) return kFlagAngle;
+  if (!abs_le(in.u, in.v_lim)) return kFlagVlim;
   return 0;
 }
 

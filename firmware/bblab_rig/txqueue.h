@@ -31,6 +31,16 @@ class TxQueue {
     return true;
   }
 
+  // n bytes of room in one piece at the back, or nullptr: write them, then commit(n). (An
+  // empty queue always has its whole buffer in one piece: pop() rewinds it.)
+  char* tail_run(uint8_t n) {
+    if (n > space()) return nullptr;
+    uint8_t at = (uint8_t)(N - head_ > count_ ? head_ + count_ : count_ - (N - head_));
+    uint8_t room = at >= head_ ? (uint8_t)(N - at) : (uint8_t)(head_ - at);
+    return room >= n ? buf_ + at : nullptr;
+  }
+  void commit(uint8_t n) { count_ = (uint8_t)(count_ + n); }
+
   // The longest contiguous run of queued bytes from the front: *p and its length.
   uint8_t front(const char** p) const {
     *p = buf_ + head_;
@@ -44,6 +54,7 @@ class TxQueue {
     uint8_t run = (uint8_t)(N - head_);
     head_ = (uint8_t)(n < run ? head_ + n : n - run);
     count_ = (uint8_t)(count_ - n);
+    if (count_ == 0) head_ = 0;
   }
 
  private:

@@ -7,7 +7,8 @@
 //   X <hex>             feed raw bytes (hex pairs) at the current time -> R <reply> per reply
 //   T <now_us>          set the board time used by L and X
 //   S <now> <adc> <echo>  one control step                          -> S duty=.. rev=.. u=..
-//                       flags=.. fault=.. x=.. xd=.. th=.. thd=..  (+ F <frame> if one was sent)
+//                       flags=.. fault=.. x=.. xd=.. th=.. thd=.. ui=..  (+ F <frame> if sent)
+//   P                   core.prepare() (the sketch's call while the ADC converts)
 //   D <now_us>          scheduler: is a step due?                    -> D 0|1
 //   E <duration_us>     the step took this long
 //   C <hex>             CRC-8 of the bytes                           -> C <decimal>
@@ -93,15 +94,17 @@ int main() {
         StepOut o;
         core.step((uint32_t)t, (uint16_t)adc, (uint16_t)echo, &o);
         const Estimator& e = core.estimate();
-        printf("S duty=%u rev=%d u=%.9g flags=%u fault=%u x=%.9g xd=%.9g th=%.9g thd=%.9g\n",
+        printf("S duty=%u rev=%d u=%.9g flags=%u fault=%u x=%.9g xd=%.9g th=%.9g thd=%.9g "
+               "ui=%.9g\n",
                o.duty, o.reverse ? 1 : 0, (double)o.u, o.flags, o.fault, (double)e.x,
-               (double)e.xd, (double)e.th, (double)e.thd);
+               (double)e.xd, (double)e.th, (double)e.thd, (double)core.integral_term());
         if (o.frame_queued) {   // the queue holds only this frame: replies went out already
           fputs("F ", stdout);
           drain_replies();
         }
         break;
       }
+      case 'P': core.prepare(); break;
       case 'D': printf("D %d\n", core.due((uint32_t)strtoul(arg, nullptr, 10)) ? 1 : 0); break;
       case 'E': core.step_done((uint32_t)strtoul(arg, nullptr, 10)); break;
       case 'C': {
@@ -139,13 +142,15 @@ int main() {
         const Stats& st = core.stats();
         printf("Q armed=%d faults=%u flags=%u mode=%u ovr=%lu maxus=%lu rxerr=%lu frames=%lu "
                "k=%.9g,%.9g,%.9g,%.9g nbar=%.9g ref=%.9g volt=%.9g vlim=%.9g thlim=%.9g "
-               "alpha=%.9g wdg=%u echo=%u tilt=%u ping=%u tel=%u\n",
+               "alpha=%.9g wdg=%u echo=%u tilt=%u ping=%u tel=%u est=%u int=%d ki=%.9g "
+               "ilim=%.9g\n",
                core.armed() ? 1 : 0, core.faults(), core.flags(), s.mode, (unsigned long)st.ovr,
                (unsigned long)st.maxus, (unsigned long)st.rxerr, (unsigned long)st.frames,
                (double)s.gains.k[0], (double)s.gains.k[1], (double)s.gains.k[2],
                (double)s.gains.k[3], (double)s.gains.nbar, (double)s.ref_m, (double)s.volt_v,
                (double)s.v_lim, (double)s.th_lim, (double)s.alpha, s.wdg_ms, s.echo_max_us,
-               s.cal_tilt_mv, s.cal_ping_mm, s.tel_n);
+               s.cal_tilt_mv, s.cal_ping_mm, s.tel_n, s.est, s.integral ? 1 : 0, (double)s.ki,
+               (double)s.i_lim);
         break;
       }
       case 'Z': core.reset(); now_us = 0; break;

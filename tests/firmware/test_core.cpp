@@ -104,6 +104,112 @@ static void test_numbers() {
   CHECK(!parse_int("2.5", 3, &i));
   CHECK(!parse_int("", 0, &i));
   CHECK(!parse_int("-", 1, &i));
+  // the number as written, against a bound m * 10^e: digits beyond the 9th count
+  Number x;
+  CHECK(parse_number("12.0000000000000000001", 22, &x) && x.v == 12.0f && x.cut);
+  CHECK(cmp_magnitude(x, 12, 0) == 1);        // above 12, though the float is 12
+  CHECK(parse_number("12.000000000000", 15, &x) && !x.cut && cmp_magnitude(x, 12, 0) == 0);
+  CHECK(parse_number("12.0000001", 10, &x) && x.v == 12.0f && cmp_magnitude(x, 12, 0) == 1);
+  CHECK(parse_number("11.99999999", 11, &x) && x.v == 12.0f && cmp_magnitude(x, 12, 0) == -1);
+  CHECK(parse_number("0.5", 3, &x) && cmp_magnitude(x, 5, -1) == 0);
+  CHECK(parse_number("-0.50000000001", 14, &x) && x.neg && cmp_magnitude(x, 5, -1) == 1);
+  CHECK(parse_number("99999999999", 11, &x) && cmp_magnitude(x, 1, 5) == 1);
+  CHECK(parse_number("100000", 6, &x) && cmp_magnitude(x, 1, 5) == 0);
+  CHECK(parse_number("0", 1, &x) && cmp_magnitude(x, 0, 0) == 0 && cmp_magnitude(x, 1, 0) == -1);
+  CHECK(parse_number("0.00000000000000000000000000000000000001", 40, &x) &&
+        cmp_magnitude(x, 1, 5) == -1 && cmp_magnitude(x, 0, 0) == 1);
+  CHECK(parse_number("123456789012345678901234567890", 30, &x) && cmp_magnitude(x, 12, 0) == 1);
+  // ranges: inclusive bounds as written; FILT's exclusive 1 also on the kept float
+  CHECK(parse_number("0.999999999", 11, &x) && x.v == 1.0f && !in_range(x, kRangeFilt));
+  CHECK(parse_number("0.99999", 7, &x) && in_range(x, kRangeFilt));
+  CHECK(parse_number("-0", 2, &x) && in_range(x, kRangeFilt) && !in_range(x, kRangeVlim));
+}
+
+static void test_float_bits() {
+  CHECK(abs_le(1.0f, 1.0f) && abs_le(-1.0f, 1.0f) && !abs_le(1.0000001f, 1.0f));
+  CHECK(abs_le(-0.0f, 0.0f) && !abs_le(NAN, 12.0f) && !abs_le(-INFINITY, 12.0f));
+  CHECK(sign_bit(-0.0f) && !sign_bit(0.0f) && sign_bit(-3.0f));
+  // round_i16 on the bits against lroundf: every float of the exponents where rounding
+  // happens (0.5 <= |v| < 2^16), every 3rd bit pattern, and the edges whole
+  long bad = 0;
+  for (uint32_t e = 120; e <= 143; ++e) {
+    for (uint32_t m = 0; m < (1u << 23); m += (e >= 125 && e <= 127) || e >= 140 ? 1 : 3) {
+      for (uint32_t sgn = 0; sgn < 2; ++sgn) {
+        uint32_t b = (sgn << 31) | (e << 23) | m;
+        float v;
+        memcpy(&v, &b, 4);
+        long r = lroundf(v);
+        int16_t want = r > 32767 ? (int16_t)32767 : r < -32768 ? (int16_t)-32768 : (int16_t)r;
+        if (round_i16(v) != want) ++bad;
+      }
+    }
+  }
+  CHECK(bad == 0);
+}
+
+static void test_observer() {
+  // Phi = I + T on the position rows, Gam = (0, 0, 0, 2), L picks half of each error:
+  // worked by hand below.
+  ObserverGains g;
+  g.clear();
+  CHECK(!g.loaded());
+  for (uint8_t i = 0; i < 4; ++i) g.set_phi((uint8_t)(4 * i + i), 1.0f);
+  g.set_phi(1, 0.01f);
+  g.set_phi(11, 0.01f);
+  g.set_gam(3, 2.0f);
+  g.set_l(0, 0.5f);    // L[0][0]
+  g.set_l(2, 10.0f);   // L[1][0]
+  g.set_l(5, 0.5f);    // L[2][1]
+  g.set_l(7, 10.0f);   // L[3][1]
+  CHECK(g.loaded() && g.phi_one == 0x8421u && (g.phi_zero & 0x0802u) == 0 && g.gam_zero == 0x7u);
+  g.set_phi(1, 0.0f);
+  CHECK((g.phi_zero & 0x2u) != 0);
+  g.set_phi(1, 0.01f);
+  Estimator e;
+  e.observe(0.1f, 0.02f, g);                 // fresh: x^ = (x, 0, th, 0)
+  CHECK(e.x == 0.1f && e.xd == 0.0f && e.th == 0.02f && e.thd == 0.0f);
+  e.applied(1.0f);
+  // predicted (0.1, 0, 0.02, 2); measured (0.104, 0.02): errors 0.004, 0
+  e.observe(0.104f, 0.02f, g);
+  CHECK(fabsf(e.x - 0.102f) < 1e-6f && fabsf(e.xd - 0.04f) < 1e-6f);
+  CHECK(e.th == 0.02f && e.thd == 2.0f);
+  // predict() ahead of observe() gives the same as observe() alone
+  Estimator a = e, b = e;
+  a.applied(-1.0f);
+  b.applied(-1.0f);
+  a.predict(g);
+  a.observe(0.11f, 0.03f, g);
+  b.observe(0.11f, 0.03f, g);
+  CHECK(a.x == b.x && a.xd == b.xd && a.th == b.th && a.thd == b.thd);
+}
+
+static void test_integral() {
+  CHECK(integrate(0.0f, 0.02f, 0.05f, 0.0f, 3.0f) == 0.02f * 0.05f);
+  CHECK(integrate(2.99f, 10.0f, 0.05f, 0.0f, 3.0f) == 3.0f);     // clamped at LIM I
+  CHECK(integrate(-2.99f, 10.0f, -0.05f, 0.0f, 3.0f) == -3.0f);
+  // bumpless start: the first driven step is the plain law; the term grows after it
+  Core c;
+  StepOut o;
+  const char* lines[] = {"K 10 0 0 0", "NBAR 10", "REF 0.05", "KI 20", "INT ON", "MODE CL",
+                         "START"};
+  for (const char* l : lines) CHECK(strcmp(send(c, l, 0), "OK") == 0);
+  c.step(10000, 491, 2903, &o);
+  float plain = 10.0f * 0.05f - 10.0f * echo_to_x(2903, 0.5f);
+  CHECK(o.u == plain && c.integral_term() != 0.0f);
+  float ui = c.integral_term();
+  CHECK(fabsf(ui - 20.0f * 0.01f * (0.05f - echo_to_x(2903, 0.5f))) < 1e-7f);
+  c.step(20000, 491, 2903, &o);
+  CHECK(o.u == plain + ui);
+  CHECK(strcmp(send(c, "CTRL", 20000), "CTRL est=FD int=ON ui=20") == 0);   // 2 x 0.010 V
+  CHECK(strcmp(send(c, "INT OFF", 20000), "ERR 5 armed") == 0);
+  CHECK(strcmp(send(c, "KI 0", 20000), "OK") == 0);                 // the term is kept
+  c.step(30000, 491, 2903, &o);
+  CHECK(c.integral_term() == 2 * ui || fabsf(c.integral_term() - 2 * ui) < 1e-9f);
+  CHECK(strcmp(send(c, "STOP", 30000), "OK") == 0);
+  CHECK(strcmp(send(c, "CTRL", 30000), "CTRL est=FD int=ON ui=0") == 0);
+  CHECK(strcmp(send(c, "EST OBS", 30000), "OK") == 0);
+  CHECK(strcmp(send(c, "MODE CL", 30000), "OK") == 0);
+  CHECK(strcmp(send(c, "START", 30000), "ERR 5 no observer") == 0);
 }
 
 static void test_line_reader() {
@@ -145,6 +251,16 @@ static void test_txqueue() {
   CHECK(n == 2 && memcmp(p, "ij", 2) == 0);
   q.pop(n);
   CHECK(q.empty());
+  // room in one piece at the back: an empty queue starts over at the front
+  CHECK(q.tail_run(8) != nullptr);
+  CHECK(q.push("abcde", 5));
+  q.pop(3);
+  CHECK(q.tail_run(4) == nullptr && q.tail_run(3) != nullptr);   // 3 to the end, 3 wrapped
+  char* t = q.tail_run(3);
+  memcpy(t, "xyz", 3);
+  q.commit(3);
+  n = q.front(&p);
+  CHECK(q.size() == 5 && n == 5 && memcmp(p, "dexyz", 5) == 0);
 }
 
 static void test_pwm() {
@@ -172,14 +288,14 @@ static void test_conversions() {
 
 static void test_estimator() {
   Estimator e;
-  e.update(0.1f, 0.01f, 0.5f);
+  e.update(0.1f, 0.01f, 0.5f, 50.0f);
   CHECK(e.xd == 0.0f && e.thd == 0.0f);
-  e.update(0.11f, 0.012f, 0.5f);        // (0.01 m / 0.01 s) * 0.5 = 0.5 m/s
+  e.update(0.11f, 0.012f, 0.5f, 50.0f);        // (0.01 m / 0.01 s) * 0.5 = 0.5 m/s
   CHECK(fabsf(e.xd - 0.5f) < 1e-5f && fabsf(e.thd - 0.1f) < 1e-5f);
-  e.update(0.11f, 0.012f, 0.5f);        // 0.5*0.5 + 0.5*0
+  e.update(0.11f, 0.012f, 0.5f, 50.0f);        // 0.5*0.5 + 0.5*0
   CHECK(fabsf(e.xd - 0.25f) < 1e-5f);
   e.restart();
-  e.update(0.3f, 0.0f, 0.5f);
+  e.update(0.3f, 0.0f, 0.5f, 50.0f);
   CHECK(e.xd == 0.0f);
 }
 
@@ -260,14 +376,16 @@ static void test_telemetry_seq_and_skips() {
   c.step(40000, 491, 1742, &o);
   c.step(50000, 491, 1742, &o);
   CHECK(o.frame_queued && memcmp(o.frame, "T0002", 5) == 0);
+  char frame[kFrameLen];
+  memcpy(frame, o.frame, kFrameLen);   // o.frame is in the queue: valid until it is written
   c.tx().clear();
   CHECK(strcmp(send(c, "STAT"), "STAT ovr=0 maxus=0 rxerr=0 frames=2") == 0);
   // the frame carries its own CRC
-  CHECK(o.frame[kFrameLen - 4] == '*');
-  char hex[3] = {o.frame[kFrameLen - 3], o.frame[kFrameLen - 2], 0};
+  CHECK(frame[kFrameLen - 4] == '*');
+  char hex[3] = {frame[kFrameLen - 3], frame[kFrameLen - 2], 0};
   unsigned crc = 0;
   sscanf(hex, "%2X", &crc);
-  CHECK(crc == crc8((const uint8_t*)o.frame, kFrameLen - 4));
+  CHECK(crc == crc8((const uint8_t*)frame, kFrameLen - 4));
 }
 
 static void test_stat_widths() {
@@ -294,7 +412,8 @@ static void test_arming_and_faults() {
   CHECK(strcmp(send(c, "START", 0), "OK") == 0);
   c.step(10000, 491, 1742, &o);
   CHECK(o.duty == 32 && o.reverse && o.u == -1.5f && (o.flags & kFlagArmed) && (o.flags & kFlagOl));
-  CHECK(strcmp(send(c, "VOLT 13", 15000), "OK") == 0);
+  CHECK(strcmp(send(c, "VOLT 13", 15000), "ERR 3 out of range") == 0);   // |VOLT| <= 12
+  CHECK(strcmp(send(c, "LIM V 1", 15000), "OK") == 0);                   // under |VOLT|
   c.step(20000, 491, 1742, &o);
   CHECK(o.duty == 0 && o.u == 0.0f && o.fault == kFlagVlim && !(o.flags & kFlagArmed));
   CHECK((o.flags & kFlagOl) && (o.flags & kFaultMask) == kFlagVlim);
@@ -311,6 +430,9 @@ int main() {
   test_crc();
   test_hex_and_rounding();
   test_numbers();
+  test_float_bits();
+  test_observer();
+  test_integral();
   test_line_reader();
   test_txqueue();
   test_pwm();
