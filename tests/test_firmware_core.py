@@ -116,7 +116,7 @@ class Repl:
         out = self.run(f"S {t_us} {adc} {echo_us}")
         fields = dict(kv.split("=") for kv in out[0][2:].decode().split())
         res = {
-            k: (float(v) if k in ("u", "x", "xd", "th", "thd") else int(v))
+            k: (float(v) if k in ("u", "x", "xd", "th", "thd", "ui") else int(v))
             for k, v in fields.items()
         }
         if len(out) > 1:
@@ -242,10 +242,27 @@ def test_command_vectors(core, group):
         assert core.replies(line.encode() + b"\n") == [expected], line
 
 
+@pytest.mark.parametrize("group", VECTORS["sessions"], ids=lambda g: g["group"])
+def test_session_vectors(core, group):
+    for ev in group["events"]:
+        if ev[0] == "T":
+            core.run(f"T {ev[1]}")
+        elif ev[0] == "L":
+            assert core.replies(ev[1].encode() + b"\n") == [ev[2]], ev
+        else:
+            _, t, adc, echo, want = ev
+            got = core.step(t, adc, echo)
+            frame = got.get("frame")
+            assert (got["duty"], bool(got["rev"])) == (want["duty"], want["reverse"]), ev
+            assert frame == (None if want["frame"] is None else want["frame"].encode()), ev
+
+
 def test_versions_agree_with_the_vectors(core):
-    assert core.reply("VER") == f"VER proto={VECTORS['protocol']} fw={VECTORS['firmware']}"
+    assert core.reply("VER") == (f"VER proto={VECTORS['protocol']} fw={VECTORS['firmware']} "
+                                 f"minor={VECTORS['protocol_minor']}")
     header = (CORE_DIR / "protocol.h").read_text()
     assert f'#define BBLAB_FW_VERSION_STR "{VECTORS["firmware"]}"' in header
+    assert f'#define BBLAB_PROTO_MINOR_STR "{VECTORS["protocol_minor"]}"' in header
     # protocol v1.1: the firmware is a real rig and never sends the sim= field
     real = [v["line"] for v in VECTORS["hello"] if v["keyword"] == "VER" and v["sim"] is None
             and v["fw"] == VECTORS["firmware"]]
@@ -260,7 +277,7 @@ def test_a_burst_of_lines_gets_replies_in_order(core):
         "ERR 1 unknown command",
         "OK",
         "ERR 3 out of range",
-        "VER proto=1 fw=1.0.0",
+        "VER proto=1 fw=1.1.0 minor=2",
     ]
     # bytes without their '\n' are held until it comes
     assert core.replies(b"H") == []
@@ -272,15 +289,18 @@ def test_a_burst_of_lines_gets_replies_in_order(core):
 
 NUMBER = re.compile(rb"[+-]?[0-9]+(\.[0-9]+)?")
 INTEGER = re.compile(rb"[+-]?[0-9]+")
-FLOAT_ARGS = {  # keyword -> (lo, lo_inclusive, hi, hi_inclusive) or None (any number)
-    b"NBAR": None,
-    b"VOLT": None,
+GAIN = (-100000, True, 100000, True)  # v1.2: |K|, |NBAR|, |KI|, |OBS entry| <= 100 000
+FLOAT_ARGS = {  # keyword -> (lo, lo_inclusive, hi, hi_inclusive)
+    b"NBAR": GAIN,
+    b"VOLT": (-12, True, 12, True),
     b"REF": (-0.5, True, 0.5, True),
     b"FILT": (0, True, 1, False),
+    b"KI": GAIN,
 }
 LIM_ARGS = {
     b"V": ("f", 0, False, 12, True),
     b"TH": ("f", 0, False, 1.5, True),
+    b"I": ("f", 0, False, 12, True),
     b"WDG": ("i", 20, True, 10000, True),
     b"ECHO": ("i", 200, True, 18500, True),
 }
@@ -299,16 +319,37 @@ class Oracle:
 
     def __init__(self):
         self.mode, self.armed, self.rxerr = b"IDLE", False, 0
+        self.est, self.integral, self.l_loaded = b"FD", False, False
 
     def range_reply(self, word: bytes, kind: str, lo, lo_inc, hi, hi_inc) -> str:
         if not (INTEGER if kind == "i" else NUMBER).fullmatch(word):
             return ERR[2]
-        v = Fraction(word.decode())
-        for bound in (lo, hi):  # float32 storage may round a value onto a bound
-            if v != bound and abs(v - Fraction(bound)) <= Fraction(1, 10**6) * max(1, abs(bound)):
-                return AMBIGUOUS
+        v = Fraction(word.decode())  # v1.2: the number as written, every digit
         ok = (v >= lo if lo_inc else v > lo) and (v <= hi if hi_inc else v < hi)
+        # ... and the float32 the rig keeps: it may round a value onto an exclusive bound
+        for bound, inc in ((lo, lo_inc), (hi, hi_inc)):
+            if ok and not inc and abs(v - Fraction(bound)) <= Fraction(1, 10**6) * max(1, abs(bound)):
+                return AMBIGUOUS
         return "OK" if ok else ERR[3]
+
+    def obs_reply(self, args: list) -> str:
+        # OBS PHI i j v | GAM i v | L i j v; indices are integers, then the value
+        shapes = {b"PHI": (4, 4), b"GAM": (4,), b"L": (4, 2)}
+        if not args or args[0] not in shapes or len(args) != 2 + len(shapes[args[0]]):
+            return ERR[2]
+        idx = args[1:-1]
+        if not all(INTEGER.fullmatch(i) for i in idx) or not NUMBER.fullmatch(args[-1]):
+            return ERR[2]
+        if not all(0 <= int(i) < n for i, n in zip(idx, shapes[args[0]])):
+            return ERR[3]
+        r = self.range_reply(args[-1], "f", *GAIN)
+        if r != "OK":
+            return r
+        if self.armed:
+            return "ERR 5 armed"
+        if args[0] == b"L" and Fraction(args[-1].decode()) != 0:
+            self.l_loaded = True
+        return "OK"
 
     def expect(self, line: bytes) -> str:
         if line.endswith(b"\r"):
@@ -316,24 +357,45 @@ class Oracle:
         if len(line) > 40:
             return ERR[4]
         kw, *args = line.split(b" ")
-        if kw in (b"VER", b"START", b"STOP", b"HB", b"STAT"):
+        if kw in (b"VER", b"START", b"STOP", b"HB", b"STAT", b"CTRL"):
             if args:
                 return ERR[2]
             if kw == b"VER":
-                return "VER proto=1 fw=1.0.0"
+                return "VER proto=1 fw=1.1.0 minor=2"
             if kw == b"STAT":
                 return f"STAT ovr=0 maxus=0 rxerr={self.rxerr} frames=0"
+            if kw == b"CTRL":
+                return (f"CTRL est={self.est.decode()} int={'ON' if self.integral else 'OFF'} "
+                        "ui=0")
             if kw == b"START":
                 if self.armed:
                     return "ERR 5 not idle"
                 if self.mode == b"IDLE":
                     return "ERR 5 mode idle"
+                if self.est == b"OBS" and not self.l_loaded:
+                    return "ERR 5 no observer"
                 self.armed = True
             if kw == b"STOP":
                 self.armed, self.mode = False, b"IDLE"
             return "OK"
         if kw == b"K":
-            return "OK" if len(args) == 4 and all(NUMBER.fullmatch(a) for a in args) else ERR[2]
+            if len(args) != 4 or not all(NUMBER.fullmatch(a) for a in args):
+                return ERR[2]
+            replies = [self.range_reply(a, "f", *GAIN) for a in args]
+            return ERR[3] if ERR[3] in replies else "OK"
+        if kw in (b"EST", b"INT"):
+            allowed = (b"FD", b"OBS") if kw == b"EST" else (b"OFF", b"ON")
+            if len(args) != 1 or args[0] not in allowed:
+                return ERR[2]
+            if self.armed:
+                return "ERR 5 armed"
+            if kw == b"EST":
+                self.est = args[0]
+            else:
+                self.integral = args[0] == b"ON"
+            return "OK"
+        if kw == b"OBS":
+            return self.obs_reply(args)
         if kw in FLOAT_ARGS:
             if len(args) != 1:
                 return ERR[2]
@@ -382,6 +444,17 @@ VALID_WORDS = [
     b"ECHO",
     b"TILT",
     b"PING",
+    b"CTRL",
+    b"EST",
+    b"INT",
+    b"KI",
+    b"OBS",
+    b"PHI",
+    b"GAM",
+    b"L",
+    b"I",
+    b"FD",
+    b"ON",
 ]
 numbers = st.one_of(
     st.integers(-20000, 20000).map(lambda i: str(i).encode()),
@@ -406,6 +479,11 @@ numbers = st.one_of(
             b"+1",
             b"0.50000001",
             b"99999999999999999",
+            b"100000",
+            b"100000.00000000001",
+            b"12.0000000000000000001",
+            b"3",
+            b"4",
         ]
     ),
 )
@@ -413,13 +491,21 @@ words = st.one_of(st.sampled_from(VALID_WORDS), numbers, st.binary(max_size=6))
 word_salad = st.lists(words, min_size=1, max_size=6).map(b" ".join)
 modes = st.sampled_from([b"IDLE", b"CL", b"OL", b"cl", b"FAST"])
 wellformed = st.one_of(
-    st.sampled_from([b"VER", b"START", b"STOP", b"HB", b"STAT"]),
+    st.sampled_from([b"VER", b"START", b"STOP", b"HB", b"STAT", b"CTRL"]),
     st.tuples(st.just(b"K"), numbers, numbers, numbers, numbers).map(b" ".join),
-    st.tuples(st.sampled_from([b"NBAR", b"REF", b"VOLT", b"FILT", b"TEL"]), numbers).map(b" ".join),
-    st.tuples(st.just(b"MODE"), modes).map(b" ".join),
-    st.tuples(st.just(b"LIM"), st.sampled_from([b"V", b"TH", b"WDG", b"ECHO", b"X"]), numbers).map(
+    st.tuples(st.sampled_from([b"NBAR", b"REF", b"VOLT", b"FILT", b"TEL", b"KI"]), numbers).map(
         b" ".join
     ),
+    st.tuples(st.just(b"MODE"), modes).map(b" ".join),
+    st.tuples(st.sampled_from([b"EST", b"INT"]), st.sampled_from([b"FD", b"OBS", b"ON", b"OFF"])).map(
+        b" ".join
+    ),
+    st.tuples(st.just(b"OBS"), st.sampled_from([b"PHI", b"L"]), numbers, numbers, numbers).map(
+        b" ".join
+    ),
+    st.tuples(st.just(b"OBS GAM"), numbers, numbers).map(b" ".join),
+    st.tuples(st.just(b"LIM"), st.sampled_from([b"V", b"TH", b"WDG", b"ECHO", b"I", b"X"]),
+              numbers).map(b" ".join),
     st.tuples(st.just(b"CAL"), st.sampled_from([b"TILT", b"PING", b"V"]), numbers).map(b" ".join),
 )
 commands = st.one_of(wellformed, word_salad)
@@ -584,7 +670,8 @@ def test_voltage_limit_open_and_closed_loop(core):
 
 
 def test_first_fault_wins_and_start_clears_it(core):
-    arm_open_loop(core, volt="20")  # would trip VLIM ...
+    assert core.reply("LIM V 6") == "OK"
+    arm_open_loop(core, volt="10")  # would trip VLIM ...
     s = core.step(10_000, 1023, 0)  # ... but ball lost comes first, then angle
     assert s["fault"] == BALL and s["flags"] & 0x0F == BALL
     assert core.reply("START") == "OK"  # clears and re-arms

@@ -1,4 +1,4 @@
-"""Protocol v1.1 in Python against the shared test vectors, and a fuzz of both parsers.
+"""Protocol v1.2 in Python against the shared test vectors, and a fuzz of both parsers.
 
 The vectors (``firmware/test_vectors.json``) are the lead's, written from PROTOCOL.md; the
 firmware core's host tests check the same file, so the two ends agree byte for byte.
@@ -7,6 +7,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -21,17 +22,17 @@ FUZZ = {"frames": 0, "lines": 0, "bad_lines": 0}
 
 def test_versions_match_vectors():
     assert VECTORS["protocol"] == P.PROTOCOL_VERSION
-    assert VECTORS["protocol_minor"] == P.PROTOCOL_MINOR == 1
+    assert VECTORS["protocol_minor"] == P.PROTOCOL_MINOR == 2
     assert VECTORS["firmware"] == P.FIRMWARE_VERSION
     doc = (Path(__file__).resolve().parents[1] / "firmware" / "PROTOCOL.md").read_text()
-    assert doc.startswith("# bblab rig wire protocol, version 1.1\n")
+    assert doc.startswith("# bblab rig wire protocol, version 1.2\n")
 
 
 @pytest.mark.parametrize("v", VECTORS["hello"], ids=lambda v: v["line"])
 def test_hello_vectors(v):
     h = P.parse_hello(v["line"])
-    assert (h.keyword, h.protocol, h.firmware, h.sim) == (v["keyword"], v["proto"], v["fw"],
-                                                          v["sim"])
+    assert (h.keyword, h.protocol, h.firmware, h.sim, h.minor) == (
+        v["keyword"], v["proto"], v["fw"], v["sim"], v["minor"])
     assert h.simulated is v["simulated"]
     # a v1 host reads the same versions from every line, the sim= field or not
     assert P.parse_version(v["line"]) == (v["proto"], v["fw"])
@@ -74,9 +75,9 @@ def test_the_simulated_rig_says_so_and_changes_nothing_else():
 
 def test_tag_simulated_touches_only_ready_and_ver_lines():
     frame = VECTORS["frames"][1]["bytes"].encode()
-    data = b"VER proto=1 fw=1.0.0\nOK\nVERX 1\n" + frame + b"ERR 1 unknown command\nREADY proto=1"
+    data = b"VER proto=1 fw=1.1.0 minor=2\nOK\nVERX 1\n" + frame + b"ERR 1 unknown command\nREADY proto=1"
     out = P.tag_simulated(data, "fil")
-    assert out == (b"VER proto=1 fw=1.0.0 sim=fil\nOK\nVERX 1\n" + frame +
+    assert out == (b"VER proto=1 fw=1.1.0 minor=2 sim=fil\nOK\nVERX 1\n" + frame +
                    b"ERR 1 unknown command\nREADY proto=1")   # an unfinished line is left
 
 
@@ -121,9 +122,80 @@ def test_command_vectors_with_crlf():
 
 def test_ready_and_ver_carry_the_same_content():
     ready = Core().reset().decode()
-    assert ready == "READY proto=1 fw=1.0.0\n"
-    assert P.parse_version(ready) == (1, "1.0.0")
-    assert P.parse_version(P.version_line("VER")) == (1, "1.0.0")
+    assert ready == "READY proto=1 fw=1.1.0 minor=2\n"
+    assert P.parse_version(ready) == (1, "1.1.0")
+    assert P.parse_version(P.version_line("VER")) == (1, "1.1.0")
+    assert P.parse_hello(ready).minor == P.PROTOCOL_MINOR == 2
+
+
+def _run_session(events):
+    """Replay a session vector on the port: every reply and every step's output as given."""
+    core, now, frames = Core(), 0, []
+    for ev in events:
+        if ev[0] == "T":
+            now = ev[1]
+        elif ev[0] == "L":
+            assert core.receive(ev[1].encode() + b"\n", now) == ev[2].encode() + b"\n", ev
+        else:
+            _, t, adc, echo, want = ev
+            out = core.step(t, adc, echo)
+            got = None if out.frame is None else out.frame.decode()
+            assert (out.duty, out.reverse, got) == (want["duty"], want["reverse"], want["frame"]), ev
+            if out.frame is not None:
+                core.frame_sent()
+                frames.append(P.Frame.decode(out.frame))
+    return frames
+
+
+@pytest.mark.parametrize("group", VECTORS["sessions"], ids=lambda g: g["group"])
+def test_session_vectors_on_firmware_port(group):
+    _run_session(group["events"])
+
+
+def _session(name):
+    return next(g["events"] for g in VECTORS["sessions"] if g["group"] == name)
+
+
+def test_session_vectors_pin_the_spec():
+    # PROTOCOL.md "seq": TEL 2 from step 0 -> frames at steps 1 (seq 0); TEL 0 -> none; TEL 1
+    # -> steps 5, 6 (seq 1, 2); TEL 3 -> step 9 (seq 3): +1 a frame, counted from TEL
+    ev = _session("telemetry seq")
+    steps = [e for e in ev if e[0] == "S"]
+    sent = [(e[1] // P.PERIOD_US, P.Frame.decode(e[4]["frame"].encode()).seq) for e in steps
+            if e[4]["frame"]]
+    assert sent == [(1, 0), (5, 1), (6, 2), (9, 3)]
+    # watchdog: the last message at 5 ms; the 250 ms bound is passed first at the 260 ms step
+    ev = _session("watchdog")
+    driven = [e[1] for e in ev if e[0] == "S" and e[4]["duty"] > 0]
+    stop = next(e for e in ev if e[0] == "S" and e[4]["duty"] == 0)
+    assert max(driven) == 250_000 and stop[1] == 260_000
+    assert P.Flag.WDG in P.Flag(P.Frame.decode(stop[4]["frame"].encode()).flags)
+    # integral action: u = Nbar r - K x + u_I, u_I += KI T (r - x) after each driven step, held
+    # at LIM I = 30 mV (independent arithmetic, the wire's mV)
+    ev = _session("integral action")
+    x = 2903 * 0.344424e-3 / 2 - 0.5
+    plain = 10 * 0.05 - 10 * x
+    u = [P.Frame.decode(e[4]["frame"].encode()).u for e in ev if e[0] == "S"]
+    want = [round(1e3 * (plain + min(0.03, k * 20 * 0.01 * (0.05 - x)))) for k in range(5)]
+    assert u == want
+    assert ev[-1] == ["L", "CTRL", "CTRL est=FD int=ON ui=30"]
+    # the observer: float64 of the same equations, to the wire's resolution
+    ev = _session("observer")
+    Phi = np.eye(4)
+    Phi[0, 1] = Phi[2, 3] = 0.01
+    L = np.zeros((4, 2))
+    L[0, 0], L[1, 0], L[2, 1], L[3, 1] = 0.5, 10, 0.5, 10
+    frames = [P.Frame.decode(e[4]["frame"].encode()) for e in ev if e[0] == "S"]
+    xhat = None
+    for f in frames:
+        y = np.array([P.echo_to_position(f.echo_us), P.adc_to_angle(f.adc)])
+        if xhat is None:
+            xhat = np.array([y[0], 0.0, y[1], 0.0])
+        else:
+            xb = Phi @ xhat
+            xhat = xb + L @ (y - xb[[0, 2]])
+        assert abs(f.x - 1e4 * xhat[0]) <= 1 and abs(f.xd - 1e4 * xhat[1]) <= 1, f
+    assert frames[-1].xd > 0.7 * 1e4 * 3 * 0.344424e-3 / 2 / 0.01    # towards the slope
 
 
 def test_frame_decode_errors_have_reasons():
@@ -276,13 +348,19 @@ def test_fuzz_random_bytes_never_crash_the_frame_decoder(raw):
 VALID = st.one_of(
     st.sampled_from(["VER", "HB", "STAT", "MODE IDLE", "TEL 0", "FILT 0.5", "LIM V 12",
                      "REF -0.05", "NBAR 13.9198", "K 13.9198 3.2479 0.6386 -0.0069",
-                     "CAL TILT 2400", "LIM WDG 250", "VOLT 0"]),
+                     "CAL TILT 2400", "LIM WDG 250", "VOLT 0", "CTRL", "EST OBS", "EST FD",
+                     "INT ON", "INT OFF", "KI 12.5", "LIM I 2", "OBS PHI 3 3 0.3133496",
+                     "OBS GAM 2 0.1229766", "OBS L 3 1 91.91216"]),
     st.floats(-0.5, 0.5).map(lambda r: P.ref_line(r)),
     st.lists(st.floats(-1e4, 1e4), min_size=4, max_size=4).map(P.gains_line),
+    st.tuples(st.sampled_from(["PHI", "GAM", "L"]), st.integers(0, 3), st.integers(0, 1),
+              st.floats(-1e5, 1e5)).map(lambda t: P.obs_line(t[0], t[1] if t[0] == "GAM"
+                                                              else (t[1], t[2]), t[3])),
 )
 GARBAGE = st.one_of(
     st.binary(max_size=60).map(lambda b: b.replace(b"\n", b"")),
     st.text(alphabet="KREFMODLIMVTHWDGSAP 0123456789.-+e\r", max_size=45).map(str.encode),
+    st.text(alphabet="OBSPHIGAMLKESTCRNFDT 0123456789.-", max_size=42).map(str.encode),
 )
 
 
@@ -318,7 +396,7 @@ def test_fuzz_command_parser(lines, chunk):
     n_err = 0
     for line, reply in zip(lines, out):
         r = P.parse_reply(reply)
-        assert r.kind in ("OK", "ERR", "VER", "STAT")
+        assert r.kind in ("OK", "ERR", "VER", "STAT", "CTRL")
         stripped = line[:-1] if line.endswith(b"\r") else line
         try:
             P.parse_command(stripped)
@@ -326,7 +404,7 @@ def test_fuzz_command_parser(lines, chunk):
         except P.CommandError as e:
             grammar_ok = False
             assert r.kind == "ERR" and r.code == e.code
-        if grammar_ok and line.split(b" ")[0] not in (b"START", b"MODE"):
+        if grammar_ok and line.split(b" ")[0] not in (b"START", b"MODE", b"EST", b"INT", b"OBS"):
             assert r.kind != "ERR", line
         if len(stripped) > P.MAX_LINE:
             assert reply == b"ERR 4 line too long"
@@ -335,8 +413,8 @@ def test_fuzz_command_parser(lines, chunk):
     FUZZ["bad_lines"] += n_err
     assert fw.stats.rxerr == n_err                           # every ERR is counted
     # the rig keeps running: a valid command is still answered and the loop still steps
-    assert fw.receive(b"VER\n", now_us=0) == b"VER proto=1 fw=1.0.0\n"
-    fw.receive(b"STOP\nTEL 1\n", now_us=0)
+    assert fw.receive(b"VER\n", now_us=0) == b"VER proto=1 fw=1.1.0 minor=2\n"
+    fw.receive(b"STOP\nTEL 1\nEST FD\n", now_us=0)
     frame = P.Frame.decode(fw.step(10_000, 491, 2903).frame)
     assert (frame.seq, frame.echo_us, frame.xm) == (0, 2903, -1)
 

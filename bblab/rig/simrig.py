@@ -17,7 +17,6 @@ runs. The dependency is one-way: this module knows nothing of its transports.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -148,7 +147,7 @@ class SimRig:
     Examples
     --------
     >>> rig = SimRig(seed=1)
-    >>> rig.power_on() == rig.take() == b"READY proto=1 fw=1.0.0 sim=port\\n"
+    >>> rig.power_on() == rig.take() == b"READY proto=1 fw=1.1.0 minor=2 sim=port\\n"
     True
     >>> rig.receive(b"TEL 1\\n"); rig.advance(); rig.take()[:4]
     b'OK\\nT'
@@ -236,9 +235,15 @@ class SimRig:
         return out
 
     def receive(self, data):
-        """Host → rig bytes, handled at the current board time; replies go to :attr:`outbox`."""
+        """Host → rig bytes, handled between two control steps; replies go to :attr:`outbox`.
+
+        They count as received 1 µs after the start of the last control step (PROTOCOL.md
+        *Watchdog*): bytes that arrive between two steps come after the one and before the
+        other, and the firmware's watchdog then stops the motor at the same step.
+        """
         if self.powered and not self.disconnected:
-            self._emit(tag_simulated(self.core.receive(data, self.now_us), self.sim_kind))
+            now = (self.now_us - PERIOD_US + 1) & 0xFFFFFFFF if self.steps else self.now_us
+            self._emit(tag_simulated(self.core.receive(data, now), self.sim_kind))
 
     # -- sensors -----------------------------------------------------------------------------
     def _measure_echo(self, state):
@@ -271,8 +276,9 @@ class SimRig:
         Parameters
         ----------
         step_us : int, optional
-            Computation time to report to the firmware (µs, for ``STAT maxus`` and overruns);
-            default: the wall-clock time the port's step took, capped below one period.
+            Board time the step takes (µs, for ``STAT maxus`` and overruns); default 0: the
+            simulated board computes in no time (PROTOCOL.md *Timing*), so its ``maxus`` is 0
+            and it counts only late starts as overruns, whatever the host's speed.
         """
         if not self.powered or self.disconnected:
             return
@@ -280,7 +286,6 @@ class SimRig:
         if fd.disconnect_s is not None and self.now_us >= fd.disconnect_s * 1e6:
             self.disconnected = True
             return
-        t0 = time.perf_counter()
         state = self.plant.state
         adc = self._measure_adc(state)
         echo, self._echo = self._echo, self._measure_echo(state)   # used one period late
@@ -309,9 +314,7 @@ class SimRig:
             u = (-1.0 if out.reverse else 1.0) * out.duty * self.supply_V / 255.0
             if self.deadzone_V:
                 u = float(_blocks.deadzone(u, self.deadzone_V))
-            if step_us is None:
-                step_us = min(PERIOD_US - 1, int((time.perf_counter() - t0) * 1e6))
-            core.step_done(step_us)
+            core.step_done(0 if step_us is None else int(step_us))
         else:  # pragma: no cover - the sim calls exactly on schedule
             u = 0.0
         self.plant.step(u, PERIOD_S)
