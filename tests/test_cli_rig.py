@@ -44,7 +44,7 @@ def test_serve_prints_a_url_that_speaks_the_protocol(pty):
     try:
         assert url.startswith("/dev/") if pty else url.startswith("socket://127.0.0.1:")
         with Rig.connect(url) as rig:
-            assert rig.firmware == "1.0.0"
+            assert rig.firmware == "1.1.0"
             rig.set_design([13.9274, 3.2497, 0.6386, -0.0069])
             rig.set_limits(angle_rad=1.5, watchdog_ms=10000)   # 1 s wall at 10x: CI pauses
             res = rig.step_experiment(0.05, duration_s=1.0, stall_s=10.0)
@@ -88,7 +88,7 @@ def test_diagnose(capsys):
     assert main(["rig", "diagnose"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("rig on sim: OK")
-    assert "loop_rate_hz: 100.0" in out and "overruns: 0" in out and "firmware: 1.0.0" in out
+    assert "loop_rate_hz: 100.0" in out and "overruns: 0" in out and "firmware: 1.1.0" in out
 
 
 def test_diagnose_problem_exits_1(monkeypatch, capsys):

@@ -86,7 +86,7 @@ def test_harness_lines_and_bad_input(elf):
             r = h.step(2400.0, 2903, 1000)
             out += r.tx
         # PROTOCOL.md handshake: the firmware's own banner says nothing of a simulation
-        assert out.startswith(b"READY proto=1 fw=1.0.0\n")
+        assert out.startswith(b"READY proto=1 fw=1.1.0 minor=2\n")
         assert 20 * 16_000 <= r.cycle <= 20 * 16_000 + 4   # 20 ms; an instruction may overrun
         assert r.duty == 0 and not r.reverse
         assert r.triggers == 2   # 100 Hz: a step at boot and one 10 ms later, a trigger each
@@ -125,8 +125,8 @@ def test_the_harness_marks_the_board_simulated_not_the_firmware(elf, tag, want):
     # PROTOCOL.md v1.1: the serving layer adds sim= to READY and VER; every other byte is
     # the firmware's
     with scripted(elf, sim_tag=tag, record=False) as fr:
-        assert fr.wait_ready() == "READY proto=1 fw=1.0.0" + want
-        assert fr.command("VER") == "VER proto=1 fw=1.0.0" + want
+        assert fr.wait_ready() == "READY proto=1 fw=1.1.0 minor=2" + want
+        assert fr.command("VER") == "VER proto=1 fw=1.1.0 minor=2" + want
         assert fr.command("VERX") == "ERR 1 unknown command"
         assert fr.command("TEL 1") == "OK"
         fr.advance(0.05)
@@ -294,9 +294,9 @@ def test_pty_speaks_the_protocol_and_resets_on_open(elf):
         time.sleep(0.2)                 # the board boots and prints READY to nobody
         with serial.Serial(fr.port, P.BAUDRATE, timeout=1.0) as s:
             # fresh: opening reset it; the harness marks it simulated (PROTOCOL.md v1.1)
-            assert s.readline() == b"READY proto=1 fw=1.0.0 sim=fil\n"
+            assert s.readline() == b"READY proto=1 fw=1.1.0 minor=2 sim=fil\n"
             s.write(b"VER\nFOO\n")
-            assert s.readline() == b"VER proto=1 fw=1.0.0 sim=fil\n"
+            assert s.readline() == b"VER proto=1 fw=1.1.0 minor=2 sim=fil\n"
             assert s.readline() == b"ERR 1 unknown command\n"
         fr.stop()
         assert fr.harness.query()["resets"] == 1
@@ -326,7 +326,7 @@ def test_a_host_that_pauses_loses_no_byte_of_the_pty(elf):
     assert lines[-1] == b""
     frames = [ln + b"\n" for ln in lines[:-1] if ln.startswith(b"T")]
     others = [ln for ln in lines[:-1] if not ln.startswith(b"T")]
-    assert others == [b"READY proto=1 fw=1.0.0 sim=fil", b"OK", b"OK"]
+    assert others == [b"READY proto=1 fw=1.1.0 minor=2 sim=fil", b"OK", b"OK"]
     assert len(frames) >= 590 and frames == tapped     # every frame the AVR sent, in order
     seq = [P.Frame.decode(f).seq for f in frames]
     assert seq == list(range(seq[0], seq[0] + len(seq)))
@@ -340,7 +340,7 @@ def test_rig_client_step_over_the_pty(elf, gains):
         # then does not back the sketch's serial output up until it skips frames
         fr.start(speedup=0.5)
         with client.Rig.connect(fr.port, log_dir=False) as rig:
-            assert (rig.protocol, rig.firmware, rig.simulation) == (1, "1.0.0", "fil")
+            assert (rig.protocol, rig.firmware, rig.simulation) == (1, "1.1.0", "fil")
             assert not rig.lockstep                  # the pty runs on the wall clock
             rig.set_design(K, nbar)
             # wall time on a loaded machine: a watchdog and a stall time that ride out pauses
@@ -376,7 +376,7 @@ def test_rig_client_over_fil_in_lockstep_is_repeatable_whatever_the_host_speed(e
 
     def session():
         with client.Rig.connect("fil", elf=elf, log_dir=tmp_path) as rig:
-            assert (rig.protocol, rig.firmware, rig.simulation, rig.lockstep) == (1, "1.0.0",
+            assert (rig.protocol, rig.firmware, rig.simulation, rig.lockstep) == (1, "1.1.0",
                                                                                  "fil", True)
             rig.set_design(K, nbar)
             rig.set_limits(angle_rad=1.5)         # the watchdog stays at 250 ms (board time)
@@ -443,7 +443,7 @@ def test_cli_rig_serve_firmware(elf):
             time.sleep(0.5)
             s.write(b"VER\n")
             lines = [s.readline() for _ in range(2)]
-            assert b"VER proto=1 fw=1.0.0 sim=fil\n" in lines, lines
+            assert b"VER proto=1 fw=1.1.0 minor=2 sim=fil\n" in lines, lines
     finally:
         proc.terminate()
         proc.wait(10)

@@ -64,7 +64,7 @@ def _check_step(res, duration_s):
 
 def test_sim_in_process_step(tmp_path):
     with Rig.connect("sim") as rig:
-        assert (rig.protocol, rig.firmware) == (1, "1.0.0")
+        assert (rig.protocol, rig.firmware) == (1, "1.1.0")
         res = _step(rig)
         assert rig.counts() == {"frames": 151, "dropped": 0, "corrupt": 0, "bad_lines": 0}
         stat = rig.stats()
@@ -113,7 +113,7 @@ def test_log_on_disk_matches_the_result(tmp_path):
         path = rig.last_log.path
     assert path.parent == tmp_path / "logs" and path.name.startswith("simulated-session-")
     meta = json.loads(path.with_suffix(".json").read_text())
-    assert meta["firmware"] == "1.0.0" and meta["seed"] == 3
+    assert meta["firmware"] == "1.1.0" and meta["seed"] == 3
     assert meta["K"] == pytest.approx(DESIGN.K, rel=1e-5) and meta["Nbar"] == pytest.approx(
         DESIGN.Nbar, rel=1e-5)
     assert meta["start_time"] < meta["end_time"] and meta["status"] == "ok"
@@ -292,7 +292,7 @@ def test_rig_that_did_not_reset_answers_ver():
     port = SimSerial(SimRig(), timeout=0.02)
     assert port.readline().startswith(b"READY")              # READY already gone
     with Rig(port, "sim", ready_timeout=0.1) as rig:
-        assert rig.firmware == "1.0.0"
+        assert rig.firmware == "1.1.0"
 
 
 def test_bad_commands_raise_protocol_error_and_the_rig_keeps_running():
@@ -302,7 +302,7 @@ def test_bad_commands_raise_protocol_error_and_the_rig_keeps_running():
         assert e.value.code == 3
         with pytest.raises(ProtocolError, match="ERR 1"):
             rig.command("FLY")
-        assert rig.version() == (1, "1.0.0")
+        assert rig.version() == (1, "1.1.0")
         assert rig.stats()["rxerr"] == 2
         _check_step(_step(rig, 1.0), 1.0)
 
@@ -332,7 +332,7 @@ def test_keyboard_interrupt_stops_the_motor(monkeypatch):
         core = rig.sim.core
         assert not core.armed and core.s.mode == "IDLE"      # STOP went out at once
         assert 0 < rig.frames < 6001                         # mid-run
-        assert rig.version() == (1, "1.0.0")                 # and the link still works
+        assert rig.version() == (1, "1.1.0")                 # and the link still works
 
 
 def test_settle_then_step_and_live_plot_headless():

@@ -19,9 +19,10 @@ reasoning and result objects, and this module gathers them, so that
   :func:`closest_lqr`.
 * :mod:`bblab.design.integral`: :func:`place_integral`, integral action through an augmented
   state.
-* :mod:`bblab.design.estimators`: :func:`luenberger`, :func:`kalman`, :func:`discrete_observer`:
-  a Luenberger observer, a steady-state Kalman filter (the report's future work) and a
-  current estimator at the loop rate.
+* :mod:`bblab.design.estimators`: :func:`luenberger`, :func:`kalman`, :func:`discrete_observer`,
+  :func:`discrete_kalman`: a Luenberger observer, a steady-state Kalman filter (the report's
+  future work), and a current estimator at the loop rate by poles or by noise levels, which
+  the firmware runs (protocol v1.2, :meth:`bblab.rig.Rig.set_observer`).
 * :mod:`bblab.design.sampled`: :func:`sampled_loop`, the closed loop at the sample rate (ZOH
   plant, true-state or filtered-difference velocities, optional one-sample delay, observer
   or integral), with its spectral radius: 1.056 at 10 Hz and 0.941 at 100 Hz for the
@@ -36,7 +37,14 @@ Examples
 
 from __future__ import annotations
 
-from .estimators import MEASURED_OUTPUTS, Observer, discrete_observer, kalman, luenberger
+from .estimators import (
+    MEASURED_OUTPUTS,
+    Observer,
+    discrete_kalman,
+    discrete_observer,
+    kalman,
+    luenberger,
+)
 from .integral import IntegralFeedback, integral_augment, place_integral
 from .lqr import (
     BRYSON_DEFAULT,
@@ -75,6 +83,7 @@ __all__ = [
     "closest_lqr",
     "controllability",
     "discrete_observer",
+    "discrete_kalman",
     "discretize",
     "dlqr_bryson",
     "integral_augment",

@@ -8,7 +8,12 @@ differentiated both to get the velocities. An observer estimates them instead:
 * :func:`kalman`: steady-state Kalman filter (``control.lqe``), process noise on the input;
 * :func:`discrete_observer`: a current estimator at the loop rate, used by
   :func:`bblab.design.sampled.sampled_loop` and :func:`bblab.simulate.simulate`
-  (``velocity="observer"``).
+  (``velocity="observer"``);
+* :func:`discrete_kalman`: the steady-state Kalman filter in the same current form
+  (``control.dlqe``).
+
+The two discrete ones are what the firmware runs (protocol v1.2 ``EST OBS``): its ``sys.A``,
+``sys.B`` and ``L`` go to the rig with :meth:`bblab.rig.Rig.set_observer`.
 
 All of them are also reachable as ``bblab.design.<name>``.
 """
@@ -22,7 +27,8 @@ import numpy as np
 
 from .placement import _sorted, _sys, check_poles, discretize, observability
 
-__all__ = ["MEASURED_OUTPUTS", "Observer", "discrete_observer", "kalman", "luenberger"]
+__all__ = ["MEASURED_OUTPUTS", "Observer", "discrete_kalman", "discrete_observer", "kalman",
+           "luenberger"]
 
 #: The rig measures spool position (PING) and beam angle (tilt sensor): rows of C.
 MEASURED_OUTPUTS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
@@ -198,3 +204,63 @@ def discrete_observer(sys, rate_hz, poles, C=None):
     Phi = sysd.A
     L = np.asarray(control.place(Phi.T, (C @ Phi).T, p), dtype=float).T
     return Observer(L, C, _sorted(np.linalg.eigvals(Phi - L @ C @ Phi)), "discrete", sysd)
+
+
+def discrete_kalman(sys, rate_hz, process_noise, measurement_noise, C=None):
+    """The steady-state Kalman filter at the loop rate, as a *current* estimator.
+
+    ``control.dlqe`` on the ZOH plant, with the process noise entering through Γ (a voltage
+    disturbance held over each period), gives the prior covariance P; the current-form gain
+    is L = P Cᵀ (C P Cᵀ + R)⁻¹ (the predictor-form gain ``dlqe`` returns is Φ L). Same form
+    and conventions as :func:`discrete_observer`, so the firmware runs either.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Continuous plant.
+    rate_hz : float
+        Loop rate (Hz).
+    process_noise : float
+        Variance of the input disturbance per period (V²).
+    measurement_noise : sequence of float
+        Measurement noise variance of each output (m², rad²), e.g. the PING's (0.2 mm)².
+    C : array_like, optional
+        Measured outputs (default :data:`MEASURED_OUTPUTS`).
+
+    Returns
+    -------
+    Observer
+        ``kind="discrete"``; ``sys`` is the ZOH plant, ``P`` the prior covariance.
+
+    Raises
+    ------
+    ValueError
+        A non-positive noise level.
+
+    Examples
+    --------
+    >>> from bblab import model
+    >>> o = discrete_kalman(model.linear(), 100, 0.01, [(0.2e-3) ** 2, (0.5e-3) ** 2])
+    >>> o.kind, bool(np.all(np.abs(o.poles) < 1))
+    ('discrete', True)
+    """
+    sysd = discretize(sys, rate_hz)
+    C = _measured(C)
+    qn = float(process_noise)
+    rn = np.atleast_1d(np.asarray(measurement_noise, dtype=float))
+    if not (qn > 0 and np.isfinite(qn)):
+        raise ValueError(
+            f"process_noise = {process_noise!r} is out of range; allowed: finite and > 0 (V^2)"
+        )
+    if rn.size != C.shape[0] or not np.all((rn > 0) & np.isfinite(rn)):
+        raise ValueError(
+            f"measurement_noise = {rn.tolist()} is out of range; allowed: {C.shape[0]} "
+            "finite values > 0"
+        )
+    Phi, Gam = sysd.A, sysd.B
+    R = np.diag(rn)
+    _, P, _ = control.dlqe(Phi, Gam, C, [[qn]], R)
+    P = np.asarray(P, dtype=float)
+    L = P @ C.T @ np.linalg.inv(C @ P @ C.T + R)
+    poles = _sorted(np.linalg.eigvals(Phi - L @ C @ Phi))
+    return Observer(L, C, poles, "discrete", sysd, P)

@@ -51,6 +51,7 @@ from .errors import (
     VersionMismatch,
 )
 from .log import check_log_dir
+from .modes import ControllerModes
 from .stream import HEARTBEAT_US, Stream
 
 __all__ = [
@@ -71,8 +72,12 @@ __all__ = [
 _SOURCES = {"port": "sim rig", "fil": "firmware in the loop"}
 
 
-class Rig(Stream):
+class Rig(ControllerModes, Stream):
     """A connected rig (real or simulated). Use :meth:`connect`, as a context manager.
+
+    Protocol v1.2's controller modes (integral action, the observer) are the methods of
+    :class:`~bblab.rig.modes.ControllerModes`: :meth:`set_integral`, :meth:`set_observer`,
+    :meth:`set_estimator`, :meth:`controller`; :meth:`set_design` also takes an integral design.
 
     Attributes
     ----------
@@ -80,6 +85,9 @@ class Rig(Stream):
         The port name (``"sim"``, a device or a URL).
     protocol, firmware : int, str
         The rig's versions from its ``READY``/``VER`` line.
+    minor : int
+        Its protocol minor version (``minor=``; 1 for a rig that sends none): 2 or more has the
+        controller modes (:attr:`has_modes`).
     simulation : str or None
         What kind of simulated rig it says it is (``"port"``, ``"fil"``: the v1.1 ``sim=``
         field, PROTOCOL.md), or None for a real rig; see :attr:`simulated`.
@@ -112,6 +120,7 @@ class Rig(Stream):
             hello = self._handshake(ready_timeout)
             self.protocol, self.firmware, self.simulation = (hello.protocol, hello.firmware,
                                                              hello.sim)
+            self.minor = hello.minor
         except BaseException:
             self._close_port()
             raise
@@ -119,6 +128,7 @@ class Rig(Stream):
         try:
             self.command("STOP")
             self.command(P.tel_line(0))
+            self._reset_modes()            # EST FD, INT OFF: the v1.0 loop until asked
         except BaseException:
             self.close()
             raise
@@ -281,31 +291,49 @@ class Rig(Stream):
         """The rig's ``STAT`` counters: ``ovr``, ``maxus``, ``rxerr``, ``frames``."""
         return P.parse_stat(self.command("STAT").text)
 
-    def set_design(self, design, Nbar=None):
-        """Upload state-feedback gains and Nbar.
+    def set_design(self, design, Nbar=None, *, integral_limit_V=None):
+        """Upload state-feedback gains and Nbar (and, for an integral design, its Ki).
 
         Parameters
         ----------
-        design : bblab.design.StateFeedback or array_like, shape (4,)
-            A design (its ``K`` and ``Nbar``) or the gains K (V/m, V·s/m, V/rad, V·s/rad).
+        design : bblab.design.StateFeedback, bblab.design.integral.IntegralFeedback or array_like
+            A design (its ``K`` and ``Nbar``), an integral design (its ``K`` and ``Ki``: sent
+            with :meth:`set_integral`, which switches integral action on; v1.2 rigs only), or
+            the gains K (V/m, V·s/m, V/rad, V·s/rad).
         Nbar : float, optional
-            Reference gain (V/m); default the design's, else K[0] (the report's rule).
+            Reference gain (V/m); default the design's, else K[0] (the report's rule; with an
+            integral design too, so the step starts as the plain loop's and the integral
+            removes what is left; 0 gives the pure integral loop of ``IntegralFeedback``).
+        integral_limit_V : float, optional
+            With an integral design: the integral term's bound ``LIM I`` (V).
 
         Raises
         ------
         ValueError
-            Not four finite gains (e.g. an integral design, which the firmware lacks).
+            Not four finite gains in range (\\|k\\| ≤ 100 000); nothing is sent.
+        VersionMismatch
+            An integral design for a rig without the v1.2 controller modes.
         """
+        Ki = getattr(design, "Ki", None)
+        if Ki is not None:
+            P.ki_line(Ki)                          # checked before anything is sent
+            if integral_limit_V is not None:
+                P.lim_line("I", integral_limit_V)
+            self._require_modes("integral action")
         if hasattr(design, "K") and hasattr(design, "Nbar"):
             K, Nbar = design.K, (design.Nbar if Nbar is None else Nbar)
+        elif hasattr(design, "K"):
+            K = design.K
         else:
             K = design
         K = [float(k) for k in np.asarray(K, dtype=float).reshape(-1)]
         if len(K) != 4:
-            raise ValueError(f"K has {len(K)} entries; allowed: 4 (x, x_dot, theta, theta_dot) — "
-                             "the firmware runs u = Nbar r - K x only")
+            raise ValueError(f"K has {len(K)} entries; allowed: 4 (x, x_dot, theta, theta_dot); an "
+                             "integral design passes its K and Ki (bblab.design.place_integral)")
         Nbar = float(K[0] if Nbar is None else Nbar)
         k_line = P.gains_line(K)
+        if Nbar != K[0]:
+            P.nbar_line(Nbar)
         tokens = k_line.split()[1:]
         # Nbar = K[0] (the report's rule) stays exactly K[0] on the rig: same digits
         same = abs(Nbar - K[0]) <= 1e-9 * abs(K[0])
@@ -314,6 +342,8 @@ class Rig(Stream):
         self.command(n_line)
         self.K = [P.parse_number(v) for v in tokens]
         self.Nbar = P.parse_number(n_line.split()[1])
+        if Ki is not None:
+            self.set_integral(Ki, limit_V=integral_limit_V)
 
     def set_reference(self, r):
         """Set the reference position r (m from the beam centre, \\|r\\| ≤ 0.5)."""

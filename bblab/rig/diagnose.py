@@ -39,7 +39,7 @@ def diagnose_rig(port="sim", *, duration_s=1.0, **connect_options):
     --------
     >>> d = diagnose_rig("sim", log_dir=False)
     >>> d["ok"], d["firmware"], d["loop_rate_hz"], d["overruns"]
-    (True, '1.0.0', 100.0, 0)
+    (True, '1.1.0', 100.0, 0)
     """
     from .client import Rig, RigError
 

@@ -54,7 +54,7 @@ class FilBoard:
     >>> from bblab.rig import Rig
     >>> with Rig.connect("fil", log_dir=False) as rig:      # doctest: +SKIP
     ...     print(rig.firmware, rig.simulation)
-    1.0.0 fil
+    1.1.0 fil
     """
 
     def __init__(self, rig=None, **rig_options):

@@ -80,7 +80,7 @@ class FirmwareRig:
     >>> with FirmwareRig() as fr:                       # doctest: +SKIP
     ...     print(fr.command("VER"))
     ...     fr.advance(0.5)
-    VER proto=1 fw=1.0.0 sim=fil
+    VER proto=1 fw=1.1.0 minor=2 sim=fil
     """
 
     def __init__(self, elf=None, *, seed=0, x0=None, plant=None, params=None, variant="published",

@@ -90,10 +90,10 @@ class SimSerial:
     >>> from bblab.rig.simrig import SimRig
     >>> port = SimSerial(SimRig(), timeout=0.01)
     >>> port.readline()
-    b'READY proto=1 fw=1.0.0 sim=port\\n'
+    b'READY proto=1 fw=1.1.0 minor=2 sim=port\\n'
     >>> port.write(b"VER\\n"); port.readline()
     4
-    b'VER proto=1 fw=1.0.0 sim=port\\n'
+    b'VER proto=1 fw=1.1.0 minor=2 sim=port\\n'
     >>> port.quiet, port.clock()
     (True, 0.0)
     """
@@ -265,7 +265,7 @@ class SimServer:
     ...     ready = port.readline()
     ...     port.close()
     >>> ready
-    b'READY proto=1 fw=1.0.0 sim=port\\n'
+    b'READY proto=1 fw=1.1.0 minor=2 sim=port\\n'
     """
 
     def __init__(self, rig, *, speedup=1.0, pty=False, host="127.0.0.1", port=0, boot_s=0.2):
