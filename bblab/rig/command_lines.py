@@ -89,16 +89,21 @@ def _fit(prefix, values, digits=7):
     raise ValueError(f"{prefix} {list(values)} does not fit in {MAX_LINE} characters")
 
 
-def _check(key, value):
+def _check(key, value, label=None):
+    # the value as a float, or a ValueError naming the field (label, default the key), its
+    # value and the allowed range
+    label = key if label is None else label
     v = float(value)
+    shown = value if isinstance(value, (int, str)) else v
     if not math.isfinite(v):
-        raise ValueError(f"{key} = {value!r} is out of range; allowed: finite")
+        raise ValueError(f"{label} = {shown!r} is out of range; allowed: finite")
     if key in INTEGER_KEYS and v != int(v):
-        raise ValueError(f"{key} = {value!r} is not allowed; allowed: an integer")
+        raise ValueError(f"{label} = {shown!r} is not allowed; allowed: an integer")
     if key in RANGES and outside(key, v):
         lo, lo_inc, hi, hi_inc, unit = RANGES[key]
-        raise ValueError(f"{key} = {value!r} is out of range; allowed: {lo} {'≤' if lo_inc else '<'}"
-                         f" value {'≤' if hi_inc else '<'} {hi} ({unit})")
+        raise ValueError(f"{label} = {shown!r} is out of range; allowed: {lo:g} "
+                         f"{'≤' if lo_inc else '<'} value {'≤' if hi_inc else '<'} {hi:g}"
+                         + (f" ({unit})" if unit else ""))
     return v
 
 
@@ -302,8 +307,8 @@ def obs_line(name, index, value):
         raise ValueError(f"OBS {name} index = {index!r} is out of range; allowed: "
                          f"{' x '.join(str(n) for n in shape)} entries from 0")
     key = f"OBS {name}"
-    v = _check(key, value)
     prefix = " ".join([key, *map(str, idx)])
+    v = _check(key, value, prefix)
     for d in range(9, 0, -1):
         line = f"{prefix} {format_number(v, d, 38)}"
         if len(line) <= MAX_LINE:
