@@ -173,11 +173,13 @@ def test_closed_loop_step_settles(elf, gains):
     assert x[t > 0].max() < 2 * ref                 # no wild overshoot
 
 
-def test_firmware_matches_python_port(elf, gains):
-    """Same sensor sequence → same frames, byte for byte, and the same PWM duty."""
+@pytest.mark.parametrize("mode", fil.MODES)
+def test_firmware_matches_python_port(elf, gains, mode):
+    """Same sensor sequence → same frames, byte for byte, and the same PWM duty, in every
+    controller mode (protocol v1.2: integral action, the observer, both)."""
     K, nbar = gains
     lines = [P.gains_line(K), P.nbar_line(nbar), P.ref_line(0.02), "LIM WDG 10000",
-             "LIM TH 1.5", "MODE CL", P.tel_line(1), "START"]
+             "LIM TH 1.5", *fil.mode_lines(mode), "MODE CL", P.tel_line(1), "START"]
     with scripted(elf) as fr:
         fr.wait_ready()
         for line in lines:
@@ -202,8 +204,9 @@ def test_firmware_matches_python_port(elf, gains):
         du_v.append(abs(ref.u - f.u) * 1e-3)
         dduty.append(abs(out.duty - duty))
         same += out.frame == f.encode()
-    print(f"\nfirmware vs Python port over {len(frames)} steps: max |du| = {max(du_v):.3f} V, "
-          f"max |d duty| = {max(dduty)} PWM counts, identical frames {same}/{len(frames)}")
+    print(f"\nfirmware vs Python port ({mode}) over {len(frames)} steps: max |du| = "
+          f"{max(du_v):.3f} V, max |d duty| = {max(dduty)} PWM counts, identical frames "
+          f"{same}/{len(frames)}")
     assert max(du_v) <= 1e-3       # the wire's 1 mV
     assert max(dduty) <= 1         # one PWM count (a rounding tie)
     assert same >= len(frames) - 2
@@ -269,9 +272,10 @@ def test_ball_lost_stops_the_motor(elf, gains, echo_us):
 
 # --- timing ------------------------------------------------------------------------------------
 
-def test_control_step_cycles_and_cpu_load(elf):
-    t = fil.measure_timing(elf, seconds=1.0)
-    print("\n" + t.summary())
+@pytest.mark.parametrize("mode", fil.MODES)
+def test_control_step_cycles_and_cpu_load(elf, mode):
+    t = fil.measure_timing(elf, seconds=1.0, mode=mode)
+    print(f"\n{mode}: " + t.summary())
     assert 99 <= t.steps <= 101
     assert abs(t.period_cycles - PERIOD_CYCLES) < 200          # the 100 Hz schedule
     assert 1_000 < t.mean_cycles <= t.max_cycles <= t.worst_cycles < PERIOD_CYCLES
@@ -282,6 +286,9 @@ def test_control_step_cycles_and_cpu_load(elf):
     assert t.overruns == 0
     assert t.realtime_factor > 0 and t.avr_realtime_factor > 0
     assert t.within_goal, f"control step {t.worst_ms:.3f} ms > the issue's 1 ms goal"
+    # the frame's text (firmware 1.1.0: after the motor output) was timed on its own: 54 bytes
+    # of hex and CRC, a few dozen cycles a byte
+    assert 500 < t.report_mean_cycles <= t.report_max_cycles < 4000
 
 
 # --- serving on the pty ------------------------------------------------------------------------
@@ -450,3 +457,71 @@ def test_cli_rig_serve_firmware(elf):
     r = subprocess.run([sys.executable, "-m", "bblab", "rig", "serve", "--firmware", str(elf),
                         "--fault", "drop=0.1"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--fault" in r.stderr
+
+
+# --- protocol v1.2: integral action and the observer on the real binary ------------------------
+
+def _fil_step(elf, design_, r, seconds, *, observer=None, plant=None, limit_V=0.5):
+    from bblab.rig.client import Rig
+
+    with Rig.connect("fil", elf=elf, log_dir=False, plant=plant) as rig:
+        assert rig.has_modes and rig.firmware == "1.1.0"
+        rig.set_limits(angle_rad=1.5)
+        rig.set_design(design_, integral_limit_V=limit_V if hasattr(design_, "Ki") else None)
+        if observer is not None:
+            rig.set_observer(observer)
+        mode = rig.controller()
+        res = rig.step_experiment(r, duration_s=seconds)
+        stats = rig.stats()
+        return res, float(rig.sim.fr.plant.state[0]) - r, mode, stats
+
+
+def test_integral_action_removes_the_fig8_friction_error_in_fil(elf):
+    """The firmware's integral action, in simavr, against the spool friction fitted to the
+    report's Fig. 8 (tests/test_rig_modes.py does the same on the simulated rig): the plain
+    loop sticks short of a 2 cm step, integral action takes the spool to within 1 mm."""
+    from bblab import design, model
+    from bblab.simulate import Plant
+    from bblab.simulate.blocks import Friction
+    from bblab.simulate.fit import FITTED
+
+    fr = Friction(FITTED.coulomb_m_s2, FITTED.static_m_s2)
+    plain = design.place(model.linear(), [-6 + 6j, -6 - 6j, -20, -60])
+    integral = design.place_integral(model.linear(), [-6 + 6j, -6 - 6j, -20, -60, -2])
+    # independent: the spool sticks while |A[1,2] θ| <= static friction, and at rest the
+    # motor holds u = K0 e - K2 θ = 0: the plain loop can stop anywhere with |e| <= band
+    band = FITTED.static_m_s2 / model.linear().A[1, 2] * plain.K[2] / plain.K[0]
+
+    def plant():
+        return Plant(nonlinear=True, friction=fr, centripetal=False)
+
+    _, e_plain, mode, _ = _fil_step(elf, plain, 0.02, 8.0, plant=plant())
+    assert (mode.estimator, mode.integral) == ("FD", False)
+    res, e_int, mode, stats = _fil_step(elf, integral, 0.02, 8.0, plant=plant())
+    assert (mode.estimator, mode.integral) == ("FD", True)
+    print(f"\nFig. 8 friction, 2 cm step in FIL: plain loop stops {1e3 * e_plain:+.2f} mm off, "
+          f"with integral action {1e3 * e_int:+.2f} mm; overshoot {res.metrics.overshoot_pct:.1f} %")
+    assert 1.2e-3 < abs(e_plain) <= band, e_plain
+    assert abs(e_int) < 1e-3, e_int
+    assert not res.events and stats["ovr"] == 0 and stats["maxus"] <= 1000
+
+
+def test_integral_action_and_the_observer_run_together_in_fil(elf):
+    """Every mode on: the firmware's observer and integral action close the loop on the
+    plant; the step settles and the step stays within 1 ms (STAT maxus)."""
+    from bblab import design, model
+
+    integral = design.place_integral(model.linear(), [-6 + 6j, -6 - 6j, -20, -60, -2])
+    obs = design.discrete_observer(model.linear(), 100, np.exp(-np.arange(30, 34) / 100))
+    res, e, mode, stats = _fil_step(elf, integral, 0.02, 4.0, observer=obs)
+    assert (mode.estimator, mode.integral) == ("OBS", True)
+    t = res.time
+    late = t > 3.0
+    print(f"\nintegral action + observer in FIL, 2 cm step: final error {1e3 * e:+.2f} mm, "
+          f"overshoot {res.metrics.overshoot_pct:.1f} %, STAT maxus {stats['maxus']} us")
+    assert abs(e) < 1e-3
+    # the frames carry the observer's estimates: x^ follows the measurement, within the
+    # PING's resolution, and dx^/dt settles to zero
+    assert np.max(np.abs(res.states[late, 0] - res.measured["x_meas_m"][late])) < 1e-3
+    assert np.max(np.abs(res.states[late, 1])) < 0.01
+    assert not res.events and stats["ovr"] == 0 and stats["maxus"] <= 1000

@@ -132,15 +132,15 @@ def test_integral_action_removes_the_fig8_friction_error_on_the_sim_rig():
     band = FITTED.static_m_s2 / A[1, 2] * PLAIN.K[2] / PLAIN.K[0]
     assert 3.5e-3 < band < 4.0e-3
     for seed in (0, 1, 2):
-        _, e_plain = _settled_step(-0.02, PLAIN, seed=seed,
+        _, e_plain = _settled_step(0.02, PLAIN, seed=seed,
                                    plant_options={"friction": FIG8_FRICTION})
-        res, e_int = _settled_step(-0.02, INTEGRAL, seed=seed,
+        res, e_int = _settled_step(0.02, INTEGRAL, seed=seed,
                                    plant_options={"friction": FIG8_FRICTION})
         assert 1.2e-3 < abs(e_plain) <= band, e_plain              # it keeps its error
         assert abs(e_int) < 1e-3, e_int                             # integral action: gone
         assert not res.events
     # without friction the plain loop has none to keep (the report's Nbar = K0)
-    _, e_free = _settled_step(-0.02, PLAIN)
+    _, e_free = _settled_step(0.02, PLAIN)
     assert abs(e_free) < 0.5e-3
 
 

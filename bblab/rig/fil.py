@@ -18,7 +18,8 @@ This module gathers them under one name (``from bblab.rig import fil``) and serv
   (:mod:`bblab.rig.fil_link`): ``bblab.rig.Rig.connect("fil", elf=...)`` runs a session that
   is bit-for-bit repeatable whatever the host's speed, its timeouts in board time.
 * :func:`measure_timing`: cycles per control step, CPU load of the 100 Hz loop and the
-  simulation speed relative to real time, from a closed-loop run (:mod:`bblab.rig.fil_timing`).
+  simulation speed relative to real time, from a closed-loop run (:mod:`bblab.rig.fil_timing`);
+  :func:`measure_modes` for each controller mode of protocol v1.2 (:func:`mode_lines`).
 * :func:`serve`: ``bblab rig serve --firmware bblab_rig.elf``.
 * :func:`build_harness`, :func:`build_firmware`, :func:`sketch_pins`, :func:`missing_tools`
   (:mod:`bblab.rig.fil_build`).
@@ -43,9 +44,18 @@ from .fil_build import (
 from .fil_harness import STEP_US, Harness, HarnessError, HarnessStep
 from .fil_link import FilBoard
 from .fil_rig import FirmwareRig
-from .fil_timing import StepTiming, arm_closed_loop, default_gains, measure_timing
+from .fil_timing import (
+    MODES,
+    StepTiming,
+    arm_closed_loop,
+    default_gains,
+    measure_modes,
+    measure_timing,
+    mode_lines,
+)
 
 __all__ = [
+    "MODES",
     "STEP_US",
     "FilBoard",
     "FilUnavailable",
@@ -59,8 +69,10 @@ __all__ = [
     "build_harness",
     "default_gains",
     "firmware_dir",
+    "measure_modes",
     "measure_timing",
     "missing_tools",
+    "mode_lines",
     "serve",
     "sketch_pins",
 ]

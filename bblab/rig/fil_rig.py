@@ -67,6 +67,8 @@ class FirmwareRig:
         (PROTOCOL.md): ``"fil"`` by default, added by the harness to the host-facing bytes,
         so a host labels the data as simulated; the firmware itself prints the real rig's
         lines. None: the firmware's bytes unchanged.
+    step_symbol : str, optional
+        Also time every call of this firmware function (:class:`~bblab.rig.fil_harness.Harness`).
 
     Raises
     ------
@@ -85,7 +87,7 @@ class FirmwareRig:
 
     def __init__(self, elf=None, *, seed=0, x0=None, plant=None, params=None, variant="published",
                  tilt=None, ping=None, supply_v=12.0, tilt_noise_mv=0.0, pins=None, pty=True,
-                 record=True, sim_tag="fil"):
+                 record=True, sim_tag="fil", step_symbol=None):
         if not (math.isfinite(supply_v) and supply_v > 0):
             raise ValueError(f"supply_v = {supply_v!r} is out of range; allowed: finite and > 0 (V)")
         if not (math.isfinite(tilt_noise_mv) and tilt_noise_mv >= 0):
@@ -118,7 +120,7 @@ class FirmwareRig:
         self._stop = threading.Event()
         self.lag_s = 0.0
         self.harness = Harness(self.elf, pins=sketch_pins() if pins is None else pins, pty=pty,
-                               tap=True, sim_tag=sim_tag)
+                               tap=True, sim_tag=sim_tag, step_symbol=step_symbol)
         self.error = None
 
     # -- properties -----------------------------------------------------------------------------

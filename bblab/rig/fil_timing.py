@@ -1,8 +1,10 @@
-# rig/fil_timing.py - firmware in the loop: the control step's cycles, CPU load and simulation speed
+# rig/fil_timing.py - firmware in the loop: the control step's cycles per mode, CPU load, speed
 """Timing the compiled firmware in simavr: cycles per control step, CPU load, speed.
 
 * :func:`measure_timing` runs the sketch closed loop against the plant and returns a
-  :class:`StepTiming` (cycle-exact, from the sketch's timing probe pin).
+  :class:`StepTiming` (cycle-exact, from the sketch's timing probe pin, and the frame's text
+  encoding timed on its own); :func:`measure_modes` does it for every controller mode of
+  protocol v1.2 (:data:`MODES`, :func:`mode_lines`).
 * :func:`arm_closed_loop` configures and starts closed-loop control on a scripted
   :class:`~bblab.rig.fil_rig.FirmwareRig`; :func:`default_gains` are the report's
   second design.
@@ -16,17 +18,36 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .command_lines import gains_line, nbar_line, ref_line, tel_line
+from .command_lines import (
+    est_line,
+    gains_line,
+    int_line,
+    ki_line,
+    lim_line,
+    nbar_line,
+    observer_lines,
+    ref_line,
+    tel_line,
+)
 from .fil_harness import HarnessError
 from .fil_rig import FirmwareRig
 from .replies import parse_stat
 
 __all__ = [
+    "MODES",
     "StepTiming",
     "arm_closed_loop",
     "default_gains",
+    "measure_modes",
     "measure_timing",
+    "mode_lines",
 ]
+
+MODES = ("plain", "integral", "observer", "integral+observer")
+"""The controller modes of protocol v1.2, as :func:`mode_lines` sets them up."""
+
+_REPORT_SYMBOL = "Core6report"
+"""The firmware's ``Core::report`` (the frame's text, after the motor output), timed apart."""
 
 
 @dataclass(frozen=True)
@@ -60,11 +81,14 @@ class StepTiming:
         Simulated seconds per wall-clock second of the whole loop (AVR + plant + pipes).
     avr_realtime_factor : float
         The same for simavr alone (10 ms lockstep steps, plant held).
+    report_mean_cycles, report_max_cycles : float, int
+        The frame's text encoding (``Core::report``, after the step: firmware 1.1.0), per
+        call; 0 when the sketch has no such function.
 
     Examples
     --------
     >>> t = StepTiming(100, 13400.0, 13700, 15000, 16_000_000, 160000.0, 0.084, 13600.0, 940, 0,
-    ...                3.0, 5.0)
+    ...                3.0, 5.0, 1600.0, 1650)
     >>> round(t.mean_ms, 3), t.within_goal
     (0.838, True)
     """
@@ -81,6 +105,8 @@ class StepTiming:
     overruns: int
     realtime_factor: float
     avr_realtime_factor: float
+    report_mean_cycles: float = 0.0
+    report_max_cycles: int = 0
 
     GOAL_US = 1000
     """The issue's goal: one control step in at most 1 ms."""
@@ -114,8 +140,10 @@ class StepTiming:
                 f"CPU load of the 100 Hz loop: {100 * self.cpu_load:.1f} % "
                 f"(period {self.period_cycles:.0f} cycles); firmware STAT maxus={self.maxus} "
                 f"ovr={self.overruns}\n"
-                f"trigger to frame: {self.trigger_to_frame_cycles:.0f} cycles; simulation speed: "
-                f"{self.realtime_factor:.2f}x real time in the loop, "
+                f"frame text after the step: {self.report_mean_cycles:.0f} cycles mean, "
+                f"{self.report_max_cycles} max; trigger to frame: "
+                f"{self.trigger_to_frame_cycles:.0f} cycles\n"
+                f"simulation speed: {self.realtime_factor:.2f}x real time in the loop, "
                 f"{self.avr_realtime_factor:.2f}x for simavr alone")
 
 
@@ -141,6 +169,43 @@ def default_gains():
 
     d = design.place(model.linear(), [-6 + 6j, -6 - 6j, -20, -60])
     return np.asarray(d.K, dtype=float), float(d.Nbar)
+
+
+def mode_lines(mode):
+    """The command lines that set up one controller mode (protocol v1.2), with gains from
+    :mod:`bblab.design` for the report's plant.
+
+    ``"plain"``: none (the v1.0 loop). ``"integral"``: the integral gain of
+    :func:`bblab.design.place_integral` with the report's poles and one at −2 rad/s,
+    ``LIM I 0.5``, ``INT ON``. ``"observer"``: the discrete current estimator with poles
+    e^(−(30…33)·T), ``EST OBS``. ``"integral+observer"``: both.
+
+    Parameters
+    ----------
+    mode : str
+        One of :data:`MODES`.
+
+    Returns
+    -------
+    list of str
+
+    Examples
+    --------
+    >>> len(mode_lines("plain")), len(mode_lines("observer")), mode_lines("integral")[-1]
+    (0, 29, 'INT ON')
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode = {mode!r} is not allowed; allowed: {list(MODES)}")
+    from .. import design, model  # lazy: design pulls in python-control
+
+    lines = []
+    if "integral" in mode:
+        d = design.place_integral(model.linear(), [-6 + 6j, -6 - 6j, -20, -60, -2])
+        lines += [ki_line(d.Ki), lim_line("I", 0.5), int_line(True)]
+    if "observer" in mode:
+        o = design.discrete_observer(model.linear(), 100, np.exp(-np.arange(30, 34) / 100))
+        lines += [*observer_lines(o.sys.A, o.sys.B, o.L), est_line("OBS")]
+    return lines
 
 
 def arm_closed_loop(fr, K=None, nbar=None, *, ref=0.0, tel=1, extra=()):
@@ -183,7 +248,7 @@ def arm_closed_loop(fr, K=None, nbar=None, *, ref=0.0, tel=1, extra=()):
             raise HarnessError(f"{line!r} was refused: {reply}")
 
 
-def measure_timing(elf=None, *, K=None, nbar=None, ref=0.02, seconds=2.0, seed=0):
+def measure_timing(elf=None, *, K=None, nbar=None, ref=0.02, seconds=2.0, seed=0, mode="plain"):
     """Measure the control step in cycles, the loop's CPU load and the simulation speed.
 
     Runs the firmware closed-loop against the plant (telemetry every period, the worst
@@ -200,6 +265,8 @@ def measure_timing(elf=None, *, K=None, nbar=None, ref=0.02, seconds=2.0, seed=0
     seconds : float
         Measured span (s of simulated time), > 0.
     seed : int
+    mode : str
+        Controller mode (:data:`MODES`, set up by :func:`mode_lines`).
 
     Returns
     -------
@@ -219,8 +286,9 @@ def measure_timing(elf=None, *, K=None, nbar=None, ref=0.02, seconds=2.0, seed=0
     """
     if not (math.isfinite(seconds) and seconds > 0):
         raise ValueError(f"seconds = {seconds!r} is out of range; allowed: finite and > 0 (s)")
-    with FirmwareRig(elf, seed=seed, pty=False, record=False) as fr:
-        arm_closed_loop(fr, K, nbar, ref=ref, extra=("LIM WDG 10000", "LIM TH 1.5"))
+    extra = ("LIM WDG 10000", "LIM TH 1.5", *mode_lines(mode))
+    with FirmwareRig(elf, seed=seed, pty=False, record=False, step_symbol=_REPORT_SYMBOL) as fr:
+        arm_closed_loop(fr, K, nbar, ref=ref, extra=extra)
         fr.advance(0.5)
         h = fr.harness
         q0 = h.query()
@@ -244,4 +312,21 @@ def measure_timing(elf=None, *, K=None, nbar=None, ref=0.02, seconds=2.0, seed=0
         cpu_load=q["probe_sum"] / q["since_z"],
         trigger_to_frame_cycles=q["trigtx_sum"] / max(1, q["trigtx_n"]),
         maxus=stat["maxus"], overruns=stat["ovr"], realtime_factor=seconds / wall,
-        avr_realtime_factor=n * 0.01 / avr_wall)
+        avr_realtime_factor=n * 0.01 / avr_wall,
+        report_mean_cycles=q.get("step_sum", 0) / max(1, q.get("step_n", 0)),
+        report_max_cycles=int(q.get("step_max", 0)))
+
+
+def measure_modes(elf=None, *, seconds=1.0, seed=0):
+    """:func:`measure_timing` for every controller mode (:data:`MODES`).
+
+    Returns
+    -------
+    dict of str to StepTiming
+
+    Examples
+    --------
+    >>> for mode, t in measure_modes().items():             # doctest: +SKIP
+    ...     print(mode, t.mean_cycles, t.worst_cycles)
+    """
+    return {m: measure_timing(elf, seconds=seconds, seed=seed, mode=m) for m in MODES}

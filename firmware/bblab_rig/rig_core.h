@@ -279,7 +279,11 @@ class Core {
 
   // The frame of the last control() (if one was due) as text into tx(), whole or not at all
   // (skipped when it does not fit: its seq is used anyway). The sketch calls it after the
-  // motor is driven; nothing may reach rx() in between.
+  // motor is driven; nothing may reach rx() in between. Kept out of line, so that firmware
+  // in the loop can time it on its own (fil_harness --step-symbol report).
+#if defined(__GNUC__)
+  __attribute__((noinline))
+#endif
   void report(StepOut* out) {
     if (!out->has_frame) return;
     char* dst = tx_.tail_run(kFrameLen);   // straight into the queue when it fits in one
