@@ -263,8 +263,10 @@ def test_ball_lost_stops_the_motor(elf, gains, echo_us):
         c_trip, f_trip = first(fr.frames, lambda f: f.flags & int(P.Flag.BALL))
         assert f_trip is not None
         assert f_trip.echo_us == (0 if echo_us == 0 else pytest.approx(echo_us, abs=8))
-        # the echo of the trigger after t_lost is used one step later: ≤ 2 periods + the frame
-        assert (c_trip - t_lost) / FREQ <= 0.022
+        # the echo of the trigger after t_lost (≤ 1 period later) is used one step later, and
+        # the frame is whole once its 54 bytes are on the wire (4.7 ms at 115200 baud; a frame
+        # is stamped with the 1 ms harness step its '\n' came in): ≤ 2 periods + 4.7 + 2 ms
+        assert (c_trip - t_lost) / FREQ <= 0.020 + 54 * 10 / P.BAUDRATE + 0.002
         assert not f_trip.flags & int(P.Flag.ARMED) and f_trip.u == 0
         h = fr.history()
         assert np.all(h["duty"][h["t"] >= c_trip / FREQ] == 0)
