@@ -446,7 +446,8 @@ def test_lockstep_reply_timeouts_count_board_time_not_wall_time():
     with Rig(SimSerial(board, timeout=0.02), "slow", reply_timeout=0.8, log_dir=False) as rig:
         assert rig.lockstep and rig.simulation == "test"
         assert rig.command("HB").kind == "OK"
-        assert rig._clock() == pytest.approx(1.5, abs=0.02)     # STOP, TEL 0, HB: 0.5 s each
+        # STOP, TEL 0, and for a v1.2 rig EST FD, INT OFF (a known state), then HB: 0.5 s each
+        assert rig._clock() == pytest.approx(2.5, abs=0.02)
         with pytest.raises(RigTimeout, match=r"to 'HB' within 0.3 s of board time"):
             rig.command("HB", timeout=0.3)
         board.asked.clear()
