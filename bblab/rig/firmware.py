@@ -16,16 +16,13 @@ C++ ``bbrig::Core`` call for call::
 Arithmetic is in 32-bit floats (``numpy.float32``), as on the AVR and in the host build
 of the core, with the same order of operations, so that the port and the host-compiled
 core give the same replies, PWM and frame bytes (``tests/test_rig_firmware_port.py``
-checks this through ``tests/firmware/core_repl.cpp``). ``asinf`` comes from the C
-library when ctypes finds one, else from ``math.asin`` rounded to 32 bits. The estimator,
-the control law, integral action and the PWM mapping are :mod:`bblab.rig.firmware_control`.
+checks this through ``tests/firmware/core_repl.cpp``). The signal path, from sensor counts
+through the estimator, the control law and integral action to the PWM duty, is
+:mod:`bblab.rig.firmware_control`.
 """
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,10 +33,12 @@ from .firmware_control import (
     ObserverGains,
     applied_voltage,
     control_law,
+    echo_to_x,
     f32,
     integrate,
     pwm_duty,
     round_i16,
+    tilt_angle,
 )
 from .protocol import ErrorCode, Flag
 
@@ -59,52 +58,8 @@ __all__ = [
     "tilt_angle",
 ]
 
-_ADC_MV_PER_COUNT = f32(5000.0) / f32(1023.0)
-_TILT_PER_MV = f32(1.0) / f32(2000.0)
-_PING_M_PER_US = f32(0.344424e-3) / f32(2.0)
 _E4, _E3, _EM3 = f32(1.0e4), f32(1.0e3), f32(1.0e-3)
 _PERIOD_S = f32(0.01)
-
-
-def _load_asinf():
-    name = ctypes.util.find_library("m")
-    if name:
-        try:
-            fn = ctypes.CDLL(name).asinf
-            fn.restype, fn.argtypes = ctypes.c_float, [ctypes.c_float]
-            return lambda s: f32(fn(float(s)))
-        except (OSError, AttributeError):  # pragma: no cover - platform without libm
-            pass
-    return lambda s: f32(math.asin(float(s)))  # pragma: no cover
-
-
-_asinf = _load_asinf()
-
-
-# --- conversions (convert.h, controller.h) ---------------------------------------------------
-
-def tilt_angle(adc, level_mv):
-    """Beam angle (rad, float32) from ADC counts: asin(clamp((V − level)/2000 mV, −1, 1)).
-
-    Examples
-    --------
-    >>> round(float(tilt_angle(491, f32(2400))), 6)
-    -9.8e-05
-    """
-    s = (f32(adc) * _ADC_MV_PER_COUNT - f32(level_mv)) * _TILT_PER_MV
-    s = f32(1.0) if s > 1.0 else f32(-1.0) if s < -1.0 else s
-    return _asinf(s)
-
-
-def echo_to_x(echo_us, ping_to_centre_m):
-    """Spool position (m, float32) from a PING echo (µs): echo·c/2 − CAL_PING.
-
-    Examples
-    --------
-    >>> round(float(echo_to_x(2903, f32(500) * f32(1e-3))), 6)
-    -6.9e-05
-    """
-    return f32(echo_us) * _PING_M_PER_US - f32(ping_to_centre_m)
 
 
 # --- line assembly (parser.h LineReader) -----------------------------------------------------

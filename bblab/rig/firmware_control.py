@@ -1,19 +1,25 @@
-# rig/firmware_control.py - the firmware's estimator (differences or observer), control law, integral, PWM
-"""The control half of the firmware core in Python: ``firmware/bblab_rig/controller.h``.
+# rig/firmware_control.py - the firmware's signal path: sensor counts, estimator, control law, PWM
+"""The firmware's signal path in Python: ``convert.h`` and ``controller.h``.
 
-Part of the port of the firmware core (:mod:`bblab.rig.firmware`): the state estimate by
-filtered differences (the v1.0 loop) or by the v1.2 discrete observer, the state-feedback
-law, integral action with its clamp, and the PWM mapping. Arithmetic is in 32-bit floats
+Part of the port of the firmware core (:mod:`bblab.rig.firmware`): sensor counts to SI
+(:func:`tilt_angle`, :func:`echo_to_x`), the state estimate by filtered differences (the v1.0
+loop) or by the v1.2 discrete observer, the state-feedback law, integral action with its
+clamp, the PWM mapping and the wire's rounding. Arithmetic is in 32-bit floats
 (``numpy.float32``) in the C++ order, so the port and the compiled core agree to the bit.
+``asinf`` comes from the C library when ctypes finds one, else from ``math.asin`` rounded to
+32 bits.
 
 * :class:`Estimator`: ``update`` (filtered differences), ``predict``/``observe``/``applied``
   (the observer, current form).
 * :class:`ObserverGains`: Φ, Γ and L as the rig keeps them (which entries are 0 or 1).
-* :func:`control_law`, :func:`integrate`, :func:`pwm_duty`, :func:`round_i16`.
+* :func:`control_law`, :func:`integrate`, :func:`pwm_duty`, :func:`applied_voltage`,
+  :func:`round_i16`.
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import math
 
 import numpy as np
@@ -21,19 +27,65 @@ import numpy as np
 __all__ = [
     "Estimator",
     "ObserverGains",
+    "applied_voltage",
     "control_law",
+    "echo_to_x",
     "f32",
     "integrate",
     "pwm_duty",
     "round_i16",
+    "tilt_angle",
 ]
 
 f32 = np.float32
+_ADC_MV_PER_COUNT = f32(5000.0) / f32(1023.0)
+_TILT_PER_MV = f32(1.0) / f32(2000.0)
+_PING_M_PER_US = f32(0.344424e-3) / f32(2.0)
 _PWM_PER_VOLT = f32(255.0) / f32(12.0)
 _VOLT_PER_PWM = f32(12.0) / f32(255.0)
 _PERIOD_HZ = f32(100.0)
 _HALF = f32(0.5)
 _ZERO = f32(0.0)
+
+
+def _load_asinf():
+    name = ctypes.util.find_library("m")
+    if name:
+        try:
+            fn = ctypes.CDLL(name).asinf
+            fn.restype, fn.argtypes = ctypes.c_float, [ctypes.c_float]
+            return lambda s: f32(fn(float(s)))
+        except (OSError, AttributeError):  # pragma: no cover - platform without libm
+            pass
+    return lambda s: f32(math.asin(float(s)))  # pragma: no cover
+
+
+_asinf = _load_asinf()
+
+
+
+def tilt_angle(adc, level_mv):
+    """Beam angle (rad, float32) from ADC counts: asin(clamp((V − level)/2000 mV, −1, 1)).
+
+    Examples
+    --------
+    >>> round(float(tilt_angle(491, f32(2400))), 6)
+    -9.8e-05
+    """
+    s = (f32(adc) * _ADC_MV_PER_COUNT - f32(level_mv)) * _TILT_PER_MV
+    s = f32(1.0) if s > 1.0 else f32(-1.0) if s < -1.0 else s
+    return _asinf(s)
+
+
+def echo_to_x(echo_us, ping_to_centre_m):
+    """Spool position (m, float32) from a PING echo (µs): echo·c/2 − CAL_PING.
+
+    Examples
+    --------
+    >>> round(float(echo_to_x(2903, f32(500) * f32(1e-3))), 6)
+    -6.9e-05
+    """
+    return f32(echo_us) * _PING_M_PER_US - f32(ping_to_centre_m)
 
 
 def round_i16(v):
