@@ -378,7 +378,10 @@ class Rig(ControllerModes, Stream):
         source = _SOURCES.get(self.simulation, "simulated rig") if self.simulated else "rig"
         m = {"port": self.port, "source": source, "simulated": self.simulated,
              "simulation": self.simulation,
-             "protocol": self.protocol, "firmware": self.firmware, "K": list(self.K),
+             "protocol": self.protocol, "protocol_minor": self.minor, "firmware": self.firmware,
+             "observer": (list(self.observer_loaded) if self.settings.get("EST") == "OBS"
+                          else None),
+             "K": list(self.K),
              "Nbar": self.Nbar, "settings": dict(self.settings), "rate_hz": P.RATE_HZ,
              "sim": self.sim.config() if self.sim is not None else None,
              "seed": self.sim.seed if self.sim is not None else None}

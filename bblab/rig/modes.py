@@ -70,6 +70,9 @@ class ControllerModes:
 
     minor = 1
     """The rig's protocol minor version (its ``minor=`` field; 1 when it sends none)."""
+    observer_loaded = None
+    """The 28 observer entries last sent (Φ row-wise with Γ and L per row, as
+    :func:`bblab.rig.protocol.observer_lines` orders them), as the rig keeps them."""
 
     @property
     def has_modes(self):
