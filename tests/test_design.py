@@ -213,6 +213,26 @@ def test_luenberger_and_kalman(plant):
         design.kalman(plant, -1, [1e-6, 1e-5])
 
 
+def test_discrete_kalman_is_the_current_form_of_the_steady_state_filter(plant):
+    # independent: the prior covariance from scipy's discrete Riccati equation (filter form:
+    # the dual of control), M = P C^T (C P C^T + R)^-1 the current-estimator gain
+    sd = design.discretize(plant, 100)
+    C = design.MEASURED_OUTPUTS
+    q, r = 0.01, [(0.2e-3) ** 2, (0.5e-3) ** 2]
+    o = design.discrete_kalman(plant, 100, q, r)
+    R = np.diag(r)
+    P = scipy.linalg.solve_discrete_are(sd.A.T, C.T, sd.B @ sd.B.T * q, R)
+    np.testing.assert_allclose(o.L, P @ C.T @ np.linalg.inv(C @ P @ C.T + R), rtol=1e-6)
+    assert o.kind == "discrete" and o.sys.dt == pytest.approx(0.01)
+    assert np.all(np.abs(o.poles) < 1)
+    np.testing.assert_allclose(np.sort(np.abs(o.poles)),
+                               np.sort(np.abs(np.linalg.eigvals(sd.A - o.L @ C @ sd.A))))
+    with pytest.raises(ValueError, match="measurement_noise"):
+        design.discrete_kalman(plant, 100, q, [1e-6])
+    with pytest.raises(ValueError, match="process_noise"):
+        design.discrete_kalman(plant, 100, 0.0, r)
+
+
 def test_discrete_design(plant):
     sd = design.discretize(plant, 100)
     np.testing.assert_allclose(sd.A, scipy.linalg.expm(plant.A * 0.01), rtol=1e-10, atol=1e-14)
