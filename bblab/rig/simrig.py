@@ -238,8 +238,9 @@ class SimRig:
         """Host → rig bytes, handled between two control steps; replies go to :attr:`outbox`.
 
         They count as received 1 µs after the start of the last control step (PROTOCOL.md
-        *Watchdog*): bytes that arrive between two steps come after the one and before the
-        other, and the firmware's watchdog then stops the motor at the same step.
+        *Safety*, the watchdog's reference point): bytes that arrive between two steps come
+        after the one and before the other, and the firmware's watchdog then stops the motor
+        at the same step.
         """
         if self.powered and not self.disconnected:
             now = (self.now_us - PERIOD_US + 1) & 0xFFFFFFFF if self.steps else self.now_us
