@@ -279,7 +279,8 @@ def obs_line(name, index, value):
     """``OBS PHI i j v``, ``OBS GAM i v`` or ``OBS L i j v``: one entry of the observer, v1.2.
 
     The value is written with up to 9 significant digits, the rig's precision, as far as the
-    40-character line allows (any value in range fits at least 7).
+    40-character line allows; one too small for the line's decimals (\\|v\\| below about
+    1e-27) is written rounded to the decimals that fit, down to 0.
 
     Parameters
     ----------
@@ -297,6 +298,8 @@ def obs_line(name, index, value):
     --------
     >>> obs_line("PHI", (0, 3), 2.266119e-07)
     'OBS PHI 0 3 0.0000002266119'
+    >>> obs_line("GAM", 0, 3.7e-32), obs_line("L", (0, 1), -2.5e-26)
+    ('OBS GAM 0 0', 'OBS L 0 1 -0.000000000000000000000000025')
     """
     if name not in OBSERVER_SHAPES:
         raise ValueError(f"matrix = {name!r} is not allowed; allowed: {list(OBSERVER_SHAPES)}")
@@ -313,7 +316,10 @@ def obs_line(name, index, value):
         line = f"{prefix} {format_number(v, d, 38)}"
         if len(line) <= MAX_LINE:
             return line
-    raise ValueError(f"{key} = {value!r} does not fit in {MAX_LINE} characters")  # pragma: no cover
+    # too small to write in fixed point within the line: the decimals that fit, so that a
+    # value below about 1e-27 goes as 0 (the rig then skips the product)
+    room = MAX_LINE - len(prefix) - 3 - (v < 0)
+    return f"{prefix} {format_number(v, 9, room)}"
 
 
 def observer_lines(Phi, Gamma, L):

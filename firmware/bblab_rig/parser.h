@@ -319,7 +319,7 @@ inline Command parse_command(const char* s, uint8_t n) {
     }
     detail::num_args(&w[2 + nidx], 1, kRangeGain, &c);
     if (c.err == kOk) c.err = ierr;
-    c.i = idx[0] * cols + idx[1];
+    if (c.err == kOk) c.i = idx[0] * cols + idx[1];   // only in range: idx may be saturated
     return c;
   }
 
