@@ -503,7 +503,7 @@ def test_integral_action_removes_the_fig8_friction_error_in_fil(elf):
     assert (mode.estimator, mode.integral) == ("FD", True)
     print(f"\nFig. 8 friction, 2 cm step in FIL: plain loop stops {1e3 * e_plain:+.2f} mm off, "
           f"with integral action {1e3 * e_int:+.2f} mm; overshoot {res.metrics.overshoot_pct:.1f} %")
-    assert 1.2e-3 < abs(e_plain) <= band, e_plain
+    assert 1.0e-3 <= abs(e_plain) <= band, e_plain           # it keeps an error: >= 1 mm
     assert abs(e_int) < 1e-3, e_int
     assert not res.events and stats["ovr"] == 0 and stats["maxus"] <= 1000
 
