@@ -97,7 +97,7 @@ def test_harness_lines_and_bad_input(elf):
             r = h.step(2400.0, 2903, 1000)
             out += r.tx
         # PROTOCOL.md handshake: the firmware's own banner says nothing of a simulation
-        assert out.startswith(b"READY proto=1 fw=1.0.0\n")
+        assert out.startswith(b"READY proto=1 fw=1.1.0 minor=2\n")
         assert 20 * 16_000 <= r.cycle <= 20 * 16_000 + 4   # 20 ms; an instruction may overrun
         assert r.duty == 0 and not r.reverse
         assert r.triggers == 2   # 100 Hz: a step at boot and one 10 ms later, a trigger each
@@ -136,8 +136,8 @@ def test_the_harness_marks_the_board_simulated_not_the_firmware(elf, tag, want):
     # PROTOCOL.md v1.1: the serving layer adds sim= to READY and VER; every other byte is
     # the firmware's
     with scripted(elf, sim_tag=tag, record=False) as fr:
-        assert fr.wait_ready() == "READY proto=1 fw=1.0.0" + want
-        assert fr.command("VER") == "VER proto=1 fw=1.0.0" + want
+        assert fr.wait_ready() == "READY proto=1 fw=1.1.0 minor=2" + want
+        assert fr.command("VER") == "VER proto=1 fw=1.1.0 minor=2" + want
         assert fr.command("VERX") == "ERR 1 unknown command"
         assert fr.command("TEL 1") == "OK"
         fr.advance(0.05)
@@ -184,11 +184,13 @@ def test_closed_loop_step_settles(elf, gains):
     assert x[t > 0].max() < 2 * ref                 # no wild overshoot
 
 
-def test_firmware_matches_python_port(elf, gains):
-    """Same sensor sequence → same frames, byte for byte, and the same PWM duty."""
+@pytest.mark.parametrize("mode", fil.MODES)
+def test_firmware_matches_python_port(elf, gains, mode):
+    """Same sensor sequence → same frames, byte for byte, and the same PWM duty, in every
+    controller mode (protocol v1.2: integral action, the observer, both)."""
     K, nbar = gains
     lines = [P.gains_line(K), P.nbar_line(nbar), P.ref_line(0.02), "LIM WDG 10000",
-             "LIM TH 1.5", "MODE CL", P.tel_line(1), "START"]
+             "LIM TH 1.5", *fil.mode_lines(mode), "MODE CL", P.tel_line(1), "START"]
     with scripted(elf) as fr:
         fr.wait_ready()
         for line in lines:
@@ -213,8 +215,9 @@ def test_firmware_matches_python_port(elf, gains):
         du_v.append(abs(ref.u - f.u) * 1e-3)
         dduty.append(abs(out.duty - duty))
         same += out.frame == f.encode()
-    print(f"\nfirmware vs Python port over {len(frames)} steps: max |du| = {max(du_v):.3f} V, "
-          f"max |d duty| = {max(dduty)} PWM counts, identical frames {same}/{len(frames)}")
+    print(f"\nfirmware vs Python port ({mode}) over {len(frames)} steps: max |du| = "
+          f"{max(du_v):.3f} V, max |d duty| = {max(dduty)} PWM counts, identical frames "
+          f"{same}/{len(frames)}")
     assert max(du_v) <= 1e-3       # the wire's 1 mV
     assert max(dduty) <= 1         # one PWM count (a rounding tie)
     assert same >= len(frames) - 2
@@ -270,8 +273,10 @@ def test_ball_lost_stops_the_motor(elf, gains, echo_us):
         c_trip, f_trip = first_step(fr, lambda f: f.flags & int(P.Flag.BALL))
         assert f_trip is not None
         assert f_trip.echo_us == (0 if echo_us == 0 else pytest.approx(echo_us, abs=8))
-        # the echo of the trigger after t_lost is used one step later: ≤ 2 periods
-        assert (c_trip - t_lost) / FREQ <= 0.020
+        # the echo of the trigger after t_lost (≤ 1 period later) is used one step later, and
+        # the frame is whole once its 54 bytes are on the wire (4.7 ms at 115200 baud; a frame
+        # is stamped with the 1 ms harness step its '\n' came in): ≤ 2 periods + 4.7 + 2 ms
+        assert (c_trip - t_lost) / FREQ <= 0.020 + 54 * 10 / P.BAUDRATE + 0.002
         assert not f_trip.flags & int(P.Flag.ARMED) and f_trip.u == 0
         h = fr.history()
         assert np.all(h["duty"][h["t"] >= c_trip / FREQ] == 0)
@@ -279,9 +284,10 @@ def test_ball_lost_stops_the_motor(elf, gains, echo_us):
 
 # --- timing ------------------------------------------------------------------------------------
 
-def test_control_step_cycles_and_cpu_load(elf):
-    t = fil.measure_timing(elf, seconds=1.0)
-    print("\n" + t.summary())
+@pytest.mark.parametrize("mode", fil.MODES)
+def test_control_step_cycles_and_cpu_load(elf, mode):
+    t = fil.measure_timing(elf, seconds=1.0, mode=mode)
+    print(f"\n{mode}: " + t.summary())
     assert 99 <= t.steps <= 101
     assert abs(t.period_cycles - PERIOD_CYCLES) < 200          # the 100 Hz schedule
     assert 1_000 < t.mean_cycles <= t.max_cycles <= t.worst_cycles < PERIOD_CYCLES
@@ -292,6 +298,9 @@ def test_control_step_cycles_and_cpu_load(elf):
     assert t.overruns == 0
     assert t.realtime_factor > 0 and t.avr_realtime_factor > 0
     assert t.within_goal, f"control step {t.worst_ms:.3f} ms > the issue's 1 ms goal"
+    # the frame's text (firmware 1.1.0: after the motor output) was timed on its own: 54 bytes
+    # of hex and CRC, a few dozen cycles a byte
+    assert 500 < t.report_mean_cycles <= t.report_max_cycles < 4000
 
 
 # --- serving on the pty ------------------------------------------------------------------------
@@ -304,9 +313,9 @@ def test_pty_speaks_the_protocol_and_resets_on_open(elf):
         time.sleep(0.2)                 # the board boots and prints READY to nobody
         with serial.Serial(fr.port, P.BAUDRATE, timeout=SERVED_S) as s:
             # fresh: opening reset it; the harness marks it simulated (PROTOCOL.md v1.1)
-            assert s.readline() == b"READY proto=1 fw=1.0.0 sim=fil\n"
+            assert s.readline() == b"READY proto=1 fw=1.1.0 minor=2 sim=fil\n"
             s.write(b"VER\nFOO\n")
-            assert s.readline() == b"VER proto=1 fw=1.0.0 sim=fil\n"
+            assert s.readline() == b"VER proto=1 fw=1.1.0 minor=2 sim=fil\n"
             assert s.readline() == b"ERR 1 unknown command\n"
         fr.stop()
         assert fr.harness.query()["resets"] == 1
@@ -355,7 +364,7 @@ def test_a_host_that_pauses_loses_no_byte_of_the_pty(elf):
     assert lines[-1] == b""
     frames = [ln + b"\n" for ln in lines[:-1] if ln.startswith(b"T")]
     others = [ln for ln in lines[:-1] if not ln.startswith(b"T")]
-    assert others == [b"READY proto=1 fw=1.0.0 sim=fil", b"OK", b"OK"]
+    assert others == [b"READY proto=1 fw=1.1.0 minor=2 sim=fil", b"OK", b"OK"]
     assert len(frames) >= 590 and frames == tapped     # every frame the AVR sent, in order
     seq = [P.Frame.decode(f).seq for f in frames]
     assert seq == list(range(seq[0], seq[0] + len(seq)))
@@ -369,7 +378,7 @@ def test_rig_client_step_over_the_pty(elf, gains):
         # then does not back the sketch's serial output up until it skips frames
         fr.start(speedup=0.5)
         with client.Rig.connect(fr.port, log_dir=False) as rig:
-            assert (rig.protocol, rig.firmware, rig.simulation) == (1, "1.0.0", "fil")
+            assert (rig.protocol, rig.firmware, rig.simulation) == (1, "1.1.0", "fil")
             assert not rig.lockstep                  # the pty runs on the wall clock
             rig.set_design(K, nbar)
             # wall time on a loaded machine: a watchdog and a stall time that ride out pauses
@@ -405,7 +414,7 @@ def test_rig_client_over_fil_in_lockstep_is_repeatable_whatever_the_host_speed(e
 
     def session():
         with client.Rig.connect("fil", elf=elf, log_dir=tmp_path) as rig:
-            assert (rig.protocol, rig.firmware, rig.simulation, rig.lockstep) == (1, "1.0.0",
+            assert (rig.protocol, rig.firmware, rig.simulation, rig.lockstep) == (1, "1.1.0",
                                                                                  "fil", True)
             rig.set_design(K, nbar)
             rig.set_limits(angle_rad=1.5)         # the watchdog stays at 250 ms (board time)
@@ -515,7 +524,7 @@ def test_cli_rig_serve_firmware(elf):
             lines = [s.readline()]
             while lines[-1] and not lines[-1].startswith(b"VER") and len(lines) < 4:
                 lines.append(s.readline())
-            assert b"VER proto=1 fw=1.0.0 sim=fil\n" in lines, lines
+            assert b"VER proto=1 fw=1.1.0 minor=2 sim=fil\n" in lines, lines
     finally:
         proc.terminate()
         proc.wait(60)          # a loaded host: the server stops its harness first
@@ -526,3 +535,71 @@ def test_cli_rig_serve_firmware(elf):
                         "--disturb", "burst:t=1,dur=0.5,sigma=0.5"], capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 2 and "disturbance burst.sigma = 0.5 is out of range" in r.stdout
+
+
+# --- protocol v1.2: integral action and the observer on the real binary ------------------------
+
+def _fil_step(elf, design_, r, seconds, *, observer=None, plant=None, limit_V=0.5):
+    from bblab.rig.client import Rig
+
+    with Rig.connect("fil", elf=elf, log_dir=False, plant=plant) as rig:
+        assert rig.has_modes and rig.firmware == "1.1.0"
+        rig.set_limits(angle_rad=1.5)
+        rig.set_design(design_, integral_limit_V=limit_V if hasattr(design_, "Ki") else None)
+        if observer is not None:
+            rig.set_observer(observer)
+        mode = rig.controller()
+        res = rig.step_experiment(r, duration_s=seconds)
+        stats = rig.stats()
+        return res, float(rig.sim.fr.plant.state[0]) - r, mode, stats
+
+
+def test_integral_action_removes_the_fig8_friction_error_in_fil(elf):
+    """The firmware's integral action, in simavr, against the spool friction fitted to the
+    report's Fig. 8 (tests/test_rig_modes.py does the same on the simulated rig): the plain
+    loop sticks short of a 2 cm step, integral action takes the spool to within 1 mm."""
+    from bblab import design, model
+    from bblab.simulate import Plant
+    from bblab.simulate.blocks import Friction
+    from bblab.simulate.fit import FITTED
+
+    fr = Friction(FITTED.coulomb_m_s2, FITTED.static_m_s2)
+    plain = design.place(model.linear(), [-6 + 6j, -6 - 6j, -20, -60])
+    integral = design.place_integral(model.linear(), [-6 + 6j, -6 - 6j, -20, -60, -2])
+    # independent: the spool sticks while |A[1,2] θ| <= static friction, and at rest the
+    # motor holds u = K0 e - K2 θ = 0: the plain loop can stop anywhere with |e| <= band
+    band = FITTED.static_m_s2 / model.linear().A[1, 2] * plain.K[2] / plain.K[0]
+
+    def plant():
+        return Plant(nonlinear=True, friction=fr, centripetal=False)
+
+    _, e_plain, mode, _ = _fil_step(elf, plain, 0.02, 8.0, plant=plant())
+    assert (mode.estimator, mode.integral) == ("FD", False)
+    res, e_int, mode, stats = _fil_step(elf, integral, 0.02, 8.0, plant=plant())
+    assert (mode.estimator, mode.integral) == ("FD", True)
+    print(f"\nFig. 8 friction, 2 cm step in FIL: plain loop stops {1e3 * e_plain:+.2f} mm off, "
+          f"with integral action {1e3 * e_int:+.2f} mm; overshoot {res.metrics.overshoot_pct:.1f} %")
+    assert 1.0e-3 <= abs(e_plain) <= band, e_plain           # it keeps an error: >= 1 mm
+    assert abs(e_int) < 1e-3, e_int
+    assert not res.events and stats["ovr"] == 0 and stats["maxus"] <= 1000
+
+
+def test_integral_action_and_the_observer_run_together_in_fil(elf):
+    """Every mode on: the firmware's observer and integral action close the loop on the
+    plant; the step settles and the step stays within 1 ms (STAT maxus)."""
+    from bblab import design, model
+
+    integral = design.place_integral(model.linear(), [-6 + 6j, -6 - 6j, -20, -60, -2])
+    obs = design.discrete_observer(model.linear(), 100, np.exp(-np.arange(30, 34) / 100))
+    res, e, mode, stats = _fil_step(elf, integral, 0.02, 4.0, observer=obs)
+    assert (mode.estimator, mode.integral) == ("OBS", True)
+    t = res.time
+    late = t > 3.0
+    print(f"\nintegral action + observer in FIL, 2 cm step: final error {1e3 * e:+.2f} mm, "
+          f"overshoot {res.metrics.overshoot_pct:.1f} %, STAT maxus {stats['maxus']} us")
+    assert abs(e) < 1e-3
+    # the frames carry the observer's estimates: x^ follows the measurement, within the
+    # PING's resolution, and dx^/dt settles to zero
+    assert np.max(np.abs(res.states[late, 0] - res.measured["x_meas_m"][late])) < 1e-3
+    assert np.max(np.abs(res.states[late, 1])) < 0.01
+    assert not res.events and stats["ovr"] == 0 and stats["maxus"] <= 1000

@@ -67,7 +67,7 @@ def _check_step(res, duration_s):
 
 def test_sim_in_process_step(tmp_path):
     with Rig.connect("sim") as rig:
-        assert (rig.protocol, rig.firmware) == (1, "1.0.0")
+        assert (rig.protocol, rig.firmware) == (1, "1.1.0")
         res = _step(rig)
         assert rig.counts() == {"frames": 151, "dropped": 0, "corrupt": 0, "bad_lines": 0}
         stat = rig.stats()
@@ -116,7 +116,7 @@ def test_log_on_disk_matches_the_result(tmp_path):
         path = rig.last_log.path
     assert path.parent == tmp_path / "logs" and path.name.startswith("simulated-session-")
     meta = json.loads(path.with_suffix(".json").read_text())
-    assert meta["firmware"] == "1.0.0" and meta["seed"] == 3
+    assert meta["firmware"] == "1.1.0" and meta["seed"] == 3
     assert meta["K"] == pytest.approx(DESIGN.K, rel=1e-5) and meta["Nbar"] == pytest.approx(
         DESIGN.Nbar, rel=1e-5)
     assert meta["start_time"] < meta["end_time"] and meta["status"] == "ok"
@@ -295,7 +295,7 @@ def test_rig_that_did_not_reset_answers_ver():
     port = SimSerial(SimRig(), timeout=0.02)
     assert port.readline().startswith(b"READY")              # READY already gone
     with Rig(port, "sim", ready_timeout=0.1) as rig:
-        assert rig.firmware == "1.0.0"
+        assert rig.firmware == "1.1.0"
 
 
 def test_bad_commands_raise_protocol_error_and_the_rig_keeps_running():
@@ -305,7 +305,7 @@ def test_bad_commands_raise_protocol_error_and_the_rig_keeps_running():
         assert e.value.code == 3
         with pytest.raises(ProtocolError, match="ERR 1"):
             rig.command("FLY")
-        assert rig.version() == (1, "1.0.0")
+        assert rig.version() == (1, "1.1.0")
         assert rig.stats()["rxerr"] == 2
         _check_step(_step(rig, 1.0), 1.0)
 
@@ -335,7 +335,7 @@ def test_keyboard_interrupt_stops_the_motor(monkeypatch):
         core = rig.sim.core
         assert not core.armed and core.s.mode == "IDLE"      # STOP went out at once
         assert 0 < rig.frames < 6001                         # mid-run
-        assert rig.version() == (1, "1.0.0")                 # and the link still works
+        assert rig.version() == (1, "1.1.0")                 # and the link still works
 
 
 def test_settle_then_step_and_live_plot_headless():
@@ -450,7 +450,8 @@ def test_lockstep_reply_timeouts_count_board_time_not_wall_time():
     with Rig(SimSerial(board, timeout=0.02), "slow", reply_timeout=0.8, log_dir=False) as rig:
         assert rig.lockstep and rig.simulation == "test"
         assert rig.command("HB").kind == "OK"
-        assert rig._clock() == pytest.approx(1.5, abs=0.02)     # STOP, TEL 0, HB: 0.5 s each
+        # STOP, TEL 0, and for a v1.2 rig EST FD, INT OFF (a known state), then HB: 0.5 s each
+        assert rig._clock() == pytest.approx(2.5, abs=0.02)
         with pytest.raises(RigTimeout, match=r"to 'HB' within 0.3 s of board time"):
             rig.command("HB", timeout=0.3)
         board.asked.clear()

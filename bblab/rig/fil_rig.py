@@ -176,6 +176,8 @@ class FirmwareRig:
         (PROTOCOL.md): ``"fil"`` by default, added by the harness to the host-facing bytes,
         so a host labels the data as simulated; the firmware itself prints the real rig's
         lines. None: the firmware's bytes unchanged.
+    step_symbol : str, optional
+        Also time every call of this firmware function (:class:`~bblab.rig.fil_harness.Harness`).
 
     Raises
     ------
@@ -189,13 +191,14 @@ class FirmwareRig:
     >>> with FirmwareRig() as fr:                       # doctest: +SKIP
     ...     print(fr.command("VER"))
     ...     fr.advance(0.5)
-    VER proto=1 fw=1.0.0 sim=fil
+    VER proto=1 fw=1.1.0 minor=2 sim=fil
     """
 
     def __init__(self, elf=None, *, seed=0, x0=None, plant=None, params=None, variant="published",
                  plant_options=None, tilt=None, ping=None, supply_v=12.0, tilt_noise_mv=0.0,
                  noise_x_m=NOISE_X_M, noise_theta_rad=NOISE_THETA_RAD, pins=None, pty=True,
-                 record=True, sim_tag="fil", disturb=None, align=True, link=None):
+                 record=True, sim_tag="fil", disturb=None, align=True, link=None,
+                 step_symbol=None):
         if not (math.isfinite(supply_v) and supply_v > 0):
             raise ValueError(f"supply_v = {supply_v!r} is out of range; allowed: finite and > 0 (V)")
         for name, v, unit in (("tilt_noise_mv", tilt_noise_mv, "mV"), ("noise_x_m", noise_x_m, "m"),
@@ -245,7 +248,7 @@ class FirmwareRig:
         self.host_wait_s = 0.0        # wall time it waited
         self.dialogue = HostDialogue(clear_on_ready=False)  # what the board owes, from the taps
         self.harness = Harness(self.elf, pins=sketch_pins() if pins is None else pins, pty=pty,
-                               tap=True, sim_tag=sim_tag, link=link)
+                               tap=True, sim_tag=sim_tag, link=link, step_symbol=step_symbol)
         self._period_cycles = PERIOD_US * self.harness.freq_hz // 1_000_000
         self._restart_sensors()
         self.error = None
