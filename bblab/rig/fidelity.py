@@ -292,7 +292,7 @@ def transcripts(K, nbar, *, reference=0.05, seconds=3.0, seed=0, disturb=None, e
         The ``ARMED`` frames of the simulated rig and of the firmware, and the (closed)
         FirmwareRig, for its :meth:`~bblab.rig.fil_rig.FirmwareRig.history`.
     """
-    from .commands import gains_line, nbar_line, ref_line, tel_line
+    from .command_lines import gains_line, nbar_line, ref_line, tel_line
     from .fil_rig import FirmwareRig
     from .frame import Flag, Frame
     from .simrig import SimRig

@@ -26,6 +26,7 @@ import collections
 import math
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +34,7 @@ import numpy as np
 from ..simulate import blocks as _blocks
 from ..simulate import sensors as _sensors
 from .disturbing import RigDisturbance
-from .fil_build import build_firmware, firmware_dir, sketch_pins
+from .fil_build import FilUnavailable, build_firmware, firmware_dir, sketch_pins
 from .fil_harness import STEP_US, Harness, HarnessError
 from .frame import Flag, Frame, FrameError
 from .link import PERIOD_US
@@ -139,7 +140,7 @@ class FirmwareRig:
     Parameters
     ----------
     elf : str or Path, optional
-        The Uno firmware (default ``firmware/build/bblab_rig.elf``, built if missing).
+        The Uno firmware (default ``firmware/build/bblab_rig.elf``, rebuilt by ``make`` if the sketch changed).
     seed : int
         Seed of the sensor-noise generator (``numpy.random.default_rng``).
     x0 : sequence of 4 float, optional
@@ -206,9 +207,17 @@ class FirmwareRig:
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} = {v!r} is out of range; allowed: finite and >= 0 ({unit})")
         if elf is None:
-            elf = firmware_dir() / "build" / "bblab_rig.elf"
-            if not elf.exists():
+            # make rebuilds what changed since the last build (about 0.1 s when nothing did):
+            # a sketch edited since then never runs as its old binary
+            default = firmware_dir() / "build" / "bblab_rig.elf"
+            try:
                 elf = build_firmware()
+            except FilUnavailable as e:
+                if not default.exists():
+                    raise
+                warnings.warn(f"could not rebuild the firmware ({e}); running the last build, "
+                              f"{default}, which may be older than the sketch", stacklevel=2)
+                elf = default
         self.elf = Path(elf)
         self.variant = variant
         if plant is None:
