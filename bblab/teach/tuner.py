@@ -12,7 +12,7 @@
 
 Measured on a loaded 2-core machine: the step and its verdict take 2–3 ms with the default
 BLAS threading, the figure update about 20 ms against about 500 ms for a new figure
-(``benchmarks/bench_slider.py``); slider to redrawn plot in the browser 60–140 ms against
+(``benchmarks/bench_slider.py``); slider to redrawn plot in the browser 60–160 ms against
 340–440 ms (``tests/test_browser.py``, which prints it).
 """
 

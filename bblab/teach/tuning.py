@@ -22,7 +22,7 @@ headlessly:
 * :func:`evaluate_specs`: the pass/fail verdict against :data:`REPORT_SPECS`.
 * :func:`tuner`: a thin ipywidgets face that wires sliders to the functions above
   (:mod:`bblab.teach.tuner`); its plot is one figure updated in place, about 20 ms per move
-  in the kernel; from slider to redrawn plot in the browser 60–140 ms (``tests/test_browser.py``;
+  in the kernel; from slider to redrawn plot in the browser 60–160 ms (``tests/test_browser.py``;
   340–440 ms when a new figure was made at every move).
 
 The specs, the pole template and the verdict object live in :mod:`bblab.teach.stepspecs`; the
