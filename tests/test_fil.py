@@ -311,11 +311,19 @@ def test_pty_speaks_the_protocol_and_resets_on_open(elf):
         assert fr.port.startswith("/dev/")
         fr.start(speedup=None)
         time.sleep(0.2)                 # the board boots and prints READY to nobody
-        with serial.Serial(fr.port, P.BAUDRATE, timeout=SERVED_S) as s:
-            # fresh: opening reset it; the harness marks it simulated (PROTOCOL.md v1.1)
-            assert s.readline() == b"READY proto=1 fw=1.1.0 minor=2 sim=fil\n"
+        banner = b"READY proto=1 fw=1.1.0 minor=2 sim=fil\n"
+        with serial.Serial(fr.port, P.BAUDRATE, timeout=5.0) as s:
+            # fresh: opening reset it; the harness marks it simulated (PROTOCOL.md v1.1). The
+            # banner comes whole, or cut (or not at all) when pyserial's open flushed the input
+            # while it arrived: PROTOCOL.md's clients then ask VER, as this one does
+            first = s.readline()
+            assert banner.endswith(first), first
+            s.timeout = SERVED_S
             s.write(b"VER\nFOO\n")
-            assert s.readline() == b"VER proto=1 fw=1.1.0 minor=2 sim=fil\n"
+            lines = [s.readline()]
+            while lines[-1] and banner.endswith(lines[-1]) and len(lines) < 3:
+                lines.append(s.readline())         # a banner that came after the 5 s above
+            assert lines[-1] == b"VER proto=1 fw=1.1.0 minor=2 sim=fil\n", lines
             assert s.readline() == b"ERR 1 unknown command\n"
         fr.stop()
         assert fr.harness.query()["resets"] == 1
