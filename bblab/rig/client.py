@@ -272,17 +272,21 @@ class Rig(ControllerModes, Stream):
         RigTimeout
             No reply in time (in lockstep: also at once when the board owes nothing more).
         """
-        p = self._send(line)
+        return self._reply(self._send(line), timeout)
+
+    def _reply(self, p, timeout=None):
+        """Wait for the reply to the sent line ``p`` (as :meth:`command` does) and return it."""
         timeout = self.reply_timeout if timeout is None else timeout
         if not self._wait(p.event, timeout):
             if self._error is not None:
                 raise self._error
-            raise RigTimeout(f"no reply from {self.port} to {line!r} within {timeout:g} "
+            raise RigTimeout(f"no reply from {self.port} to {p.line!r} within {timeout:g} "
                              f"{self._unit}")
         if p.reply is None:
             raise self._error or self._link_lost()
         if p.reply.kind == "ERR":
-            raise ProtocolError(f"the rig refused {line!r}: {p.reply.text}", p.reply.code, line)
+            raise ProtocolError(f"the rig refused {p.line!r}: {p.reply.text}", p.reply.code,
+                                p.line)
         return p.reply
 
     @property

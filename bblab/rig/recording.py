@@ -21,7 +21,7 @@ import numpy as np
 
 from ..simulate.result import SimResult
 from . import protocol as P
-from .errors import ProtocolError, RigDisconnected, RigError, RigLogError, RigTimeout
+from .errors import RigDisconnected, RigError, RigLogError, RigTimeout
 from .liveplot import LivePlot
 from .log import RunLog
 
@@ -121,16 +121,8 @@ class Recording:
 
 def _pipelined(rig, *lines):
     """Send ``lines`` in one write, then wait for each reply (as :meth:`Rig.command` does)."""
-    pending = rig._send_lines(lines)
-    for p in pending:
-        if not rig._wait(p.event, rig.reply_timeout):
-            raise rig._error or RigTimeout(f"no reply from {rig.port} to {p.line!r} within "
-                                           f"{rig.reply_timeout:g} {rig._unit}")
-        if p.reply is None:
-            raise rig._error or rig._link_lost()
-        if p.reply.kind == "ERR":
-            raise ProtocolError(f"the rig refused {p.line!r}: {p.reply.text}", p.reply.code,
-                                p.line)
+    for p in rig._send_lines(lines):
+        rig._reply(p)
 
 
 def record(rig, *, duration_s, reference, start, settle_s, step, live, stall_s, purpose):
