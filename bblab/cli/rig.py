@@ -43,7 +43,11 @@ def register(sub):
     a = rs.add_parser("serve", help="serve the simulated rig on socket://127.0.0.1:PORT or a pty")
     a.add_argument("--pty", action="store_true", help="serve on a pty (POSIX) instead of TCP")
     a.add_argument("--speedup", type=float, default=1.0,
-                   help="board seconds per wall second (default 1: real time)")
+                   help="board seconds per wall second (default 1: real time; on a pty, at most)")
+    a.add_argument("--real-time", action="store_true",
+                   help="on a pty (and with --firmware): board time runs on while the host "
+                        "thinks or lags, as on a rig; default there: lockstep, the board runs "
+                        "only once the host has read what it sent (TCP is always real time)")
     a.add_argument("--seed", type=int, default=0, help="seed of sensor noise and faults")
     a.add_argument("--fault", default="", metavar="drop=P,corrupt=P,disconnect_after=N",
                    help="inject faults: frame loss and corruption probabilities; drop the link "
@@ -126,7 +130,7 @@ def run_serve(args):
             raise ValueError("--fault, --tcp-port and --variant apply to the simulated rig only, "
                              "not with --firmware")
         return fil.serve(args.firmware, seed=args.seed, speedup=args.speedup,
-                         disturb=args.disturb or None)
+                         disturb=args.disturb or None, lockstep=not args.real_time)
 
     from ..rig.simlink import SimServer
     from ..rig.simrig import Faults, SimRig
@@ -140,7 +144,8 @@ def run_serve(args):
         raise ValueError(f"--tcp-port = {args.tcp_port} is out of range; allowed: {_PORTS}")
     rig = SimRig(variant=args.variant, seed=args.seed, faults=faults, disturb=disturb)
     try:
-        srv = SimServer(rig, speedup=args.speedup, pty=args.pty, port=args.tcp_port)
+        srv = SimServer(rig, speedup=args.speedup, pty=args.pty, port=args.tcp_port,
+                        lockstep=args.pty and not args.real_time)
     except OSError as e:
         if e.errno == errno.EADDRINUSE:
             raise ValueError(f"--tcp-port = {args.tcp_port} is in use (another program listens "
@@ -148,7 +153,8 @@ def run_serve(args):
         raise ValueError(f"--tcp-port = {args.tcp_port} cannot be used: {e.strerror or e}; "
                          f"allowed: {_PORTS}") from None
     print(srv.url, flush=True)
-    print(f"simulated rig (seed {args.seed}, speedup {args.speedup:g}); connect with "
+    pace = ("in lockstep with its host, at most speedup" if srv.lockstep else "speedup")
+    print(f"simulated rig (seed {args.seed}, {pace} {args.speedup:g}); connect with "
           f"Rig.connect({srv.url!r}) or BBLAB_PORT={srv.url}; Ctrl-C stops", file=sys.stderr,
           flush=True)
     if disturb:

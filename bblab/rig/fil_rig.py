@@ -37,7 +37,7 @@ from .disturbing import RigDisturbance
 from .fil_build import FilUnavailable, build_firmware, firmware_dir, sketch_pins
 from .fil_harness import STEP_US, Harness, HarnessError
 from .frame import Flag, Frame, FrameError
-from .link import PERIOD_US
+from .link import HOST_AHEAD_BYTES, PERIOD_US, WATCHDOG_GRACE_S
 from .simrig import NOISE_THETA_RAD, NOISE_X_M, rig_plant
 
 __all__ = [
@@ -47,13 +47,6 @@ __all__ = [
     "HostDialogue",
 ]
 
-#: Served on a pty, the loop waits while the host has this many bytes or more to read
-#: (5 frames, 50 ms of board time): a slow or paused host slows the board, never loses bytes.
-HOST_AHEAD_BYTES = 256
-#: Served in lockstep, the loop also waits, at most this long (wall s), for a host whose
-#: next message is due before the firmware's watchdog trips (LIM WDG): a slow host then does
-#: not trip it, one that has stopped talking does, after the wait.
-WATCHDOG_GRACE_S = 2.0
 _ALIGN_US = 100       # a step ends this long before the next control step is due
 _ALIGN_SLACK_US = 80  # ... give or take this much, before the next step is shortened
 

@@ -19,6 +19,7 @@ __all__ = [
     "BYTES_PER_S",
     "FIRMWARE_VERSION",
     "FRAME_LEN",
+    "HOST_AHEAD_BYTES",
     "MAX_LINE",
     "PERIOD_S",
     "PERIOD_US",
@@ -26,6 +27,7 @@ __all__ = [
     "PROTOCOL_VERSION",
     "RATE_HZ",
     "READY_TIMEOUT_S",
+    "WATCHDOG_GRACE_S",
 ]
 
 PROTOCOL_VERSION = 1
@@ -55,3 +57,12 @@ BYTES_PER_S = BAUDRATE / 10
 """Link capacity at 8N1: 10 bits per byte (B/s)."""
 BANDWIDTH_FRACTION = FRAME_LEN * RATE_HZ / BYTES_PER_S
 """Share of the link used by telemetry at 100 Hz (0.469)."""
+
+# -- serving a simulated board to a host process (a pty or a socket) ---------------------------
+HOST_AHEAD_BYTES = 256
+"""A served board waits while its host has this many bytes or more to read (5 frames, 50 ms
+of board time): a slow or paused host slows the board, never loses bytes."""
+WATCHDOG_GRACE_S = 2.0
+"""Served in lockstep, a board also waits, at most this long (wall s), for a host whose next
+message is due before the firmware's watchdog trips (``LIM WDG``): a slow host then does not
+trip it, one that has stopped talking does, after the wait."""

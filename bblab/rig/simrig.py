@@ -10,8 +10,8 @@ one period late as on the Uno), with seeded sensor noise and fault injection
 Its transports live in :mod:`bblab.rig.simlink` and take a :class:`SimRig`:
 :class:`~bblab.rig.simlink.SimSerial` (in-process, lockstep by default;
 ``Rig.connect("sim")`` uses it) and :class:`~bblab.rig.simlink.SimServer`
-(``socket://127.0.0.1:PORT`` or a pty, real time × ``speedup``), which ``bblab rig serve``
-runs. The dependency is one-way: this module knows nothing of its transports.
+(``socket://127.0.0.1:PORT`` in real time × ``speedup``, or a pty in lockstep with its host),
+which ``bblab rig serve`` runs. The dependency is one-way: this module knows nothing of its transports.
 """
 
 from __future__ import annotations
@@ -335,6 +335,21 @@ class SimRig:
         """Whether running on brings output (:mod:`bblab.rig.simlink`'s board interface):
         telemetry is on. Replies and the banner are sent at once."""
         return self.telemetry_on
+
+    @property
+    def last_rx_us(self):
+        """Board time of the host's last message, as the watchdog counts it (µs)."""
+        return self.core.last_rx_us
+
+    @property
+    def watchdog_left_us(self):
+        """Board time the host has left to send a message before the next control period's
+        watchdog check stops the motor (µs; < 0: this period's does), or None while the motor
+        is not armed (:mod:`bblab.rig.simserver`'s lockstep waits for a slow host then)."""
+        core = self.core
+        if not core.armed:
+            return None
+        return core.s.wdg_ms * 1000 - ((self.now_us - core.last_rx_us) & 0xFFFFFFFF)
 
     def advance(self, step_us=None):
         """Run one control period: sensors → firmware step → plant for 10 ms.
