@@ -34,7 +34,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 #: The rig and FIL test files (globs, relative to the checkout).
 RIG_TESTS = ("tests/test_rig_*.py", "tests/test_fil.py", "tests/test_cli_rig.py",
-             "tests/test_protocol.py")
+             "tests/test_protocol.py", "tests/test_simserver.py", "tests/test_fidelity.py")
 #: Seconds after which a test that has not finished dumps its threads' stacks.
 HANG_S = 300
 #: A busy loop that exits once its parent (pid in argv[1], given by the parent: the child may
