@@ -8,6 +8,7 @@ import types
 
 import pytest
 import serial
+from served import SERVED_S
 
 from bblab.cli import main
 from bblab.rig import Rig
@@ -29,9 +30,6 @@ def test_ports_marks_known_usb_ids(monkeypatch, capsys):
     assert out[1].startswith("  /dev/ttyUSB7") and "CP210x" in out[1]
 
 
-#: Reply timeout (wall s) for a rig served in real time by another process: a loaded CI host
-#: may not schedule the server for seconds; a rig that answers passes at once.
-SERVED_S = 60.0
 
 
 def _serve(*extra):

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from served import SERVED_S
 
 from bblab.rig import fil
 from bblab.rig import protocol as P
@@ -33,9 +34,6 @@ pytestmark = [
 ]
 
 FREQ = 16_000_000
-#: Read timeout (wall s) on a served pty: a loaded host may not schedule the harness for
-#: seconds; a reply that comes passes at once.
-SERVED_S = 60.0
 PERIOD_CYCLES = FREQ // 100                      # PROTOCOL.md: 100 Hz
 # docs/report-claims.md: poles −6±6j, −20, −60 → K = [13.9198 3.2479 0.6386 −0.0069]; bblab.design
 # gives 13.9274 (A[1,2] = 1.7748, not the report's printed 1.7758): use the design's.

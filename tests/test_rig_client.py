@@ -13,6 +13,7 @@ import types
 import numpy as np
 import pytest
 import serial
+from served import SERVED_S
 
 from bblab import design, model
 from bblab.rig import (
@@ -31,9 +32,6 @@ from bblab.rig.simrig import SimRig
 from bblab.simulate.result import SimResult
 
 DESIGN = design.place(model.linear(), [-6 + 6j, -6 - 6j, -20, -60])
-#: Reply timeout (wall s) for a rig served in real time on a thread or another process: a
-#: loaded CI host may not schedule the server for seconds; a rig that answers passes at once.
-SERVED_S = 60.0
 
 
 @pytest.fixture(autouse=True)

@@ -11,6 +11,7 @@ import time
 
 import pytest
 import serial
+from served import SERVED_S
 
 from bblab.rig import protocol as P
 from bblab.rig.link import PERIOD_US, WATCHDOG_GRACE_S
@@ -19,15 +20,13 @@ from bblab.rig.simserver import SimServer
 
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="pty is POSIX only")
 
-#: Wall seconds a test waits for bytes the rig owes (a loaded host may not schedule the server).
-WAIT_S = 60.0
 
 
 def _read_until(port, pred, what):
     buf, t0 = b"", time.monotonic()
     while not pred(buf):
-        if time.monotonic() - t0 > WAIT_S:
-            raise AssertionError(f"no {what} from the served rig in {WAIT_S:g} s; got {buf[-200:]!r}")
+        if time.monotonic() - t0 > SERVED_S:
+            raise AssertionError(f"no {what} from the served rig in {SERVED_S:g} s; got {buf[-200:]!r}")
         buf += port.read(4096)
     return buf
 
