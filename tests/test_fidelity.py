@@ -191,7 +191,9 @@ def test_served_fil_keeps_lockstep_with_a_host_3x_slower_than_real_time(elf, mon
             fr.stop()
             q = fr.harness.query()
         assert q["hostq_lost"] == 0 and q["dropped"] == 0
-        assert counts["dropped"] == 0 and not res.events, (counts, res.events)
+        served = {k: getattr(fr, k) for k in ("host_waits", "host_wait_s", "watchdog_waits",
+                                              "watchdog_expired", "lag_s")}
+        assert counts["dropped"] == 0 and not res.events, (counts, res.events, served, q)
         return res, rate
 
     fast, _ = run(0)

@@ -248,6 +248,8 @@ class FirmwareRig:
         self._armed = False           # as the last frame says
         self.host_waits = 0           # times the served loop waited for its host
         self.host_wait_s = 0.0        # wall time it waited
+        self.watchdog_waits = 0       # of those, waits for a host message the watchdog was due
+        self.watchdog_expired = 0     # ... that ended unanswered after WATCHDOG_GRACE_S
         self.dialogue = HostDialogue(clear_on_ready=False)  # what the board owes, from the taps
         self.harness = Harness(self.elf, pins=sketch_pins() if pins is None else pins, pty=pty,
                                tap=True, sim_tag=sim_tag, link=link, step_symbol=step_symbol)
@@ -584,8 +586,12 @@ class FirmwareRig:
         (once per silence: a host that stays silent then trips the watchdog, as on the rig)."""
         t0 = time.monotonic()
         self.host_waits += 1
+        self.watchdog_waits += 1
         self._waited_rx = self._last_rx
-        while not self._stop.is_set() and time.monotonic() - t0 < WATCHDOG_GRACE_S:
+        while not self._stop.is_set():
+            if time.monotonic() - t0 >= WATCHDOG_GRACE_S:
+                self.watchdog_expired += 1
+                break
             with self._lock:
                 link = self.harness.link()
             if link["pending"] or not link["hosts"] or link["resets"] != self._resets:
