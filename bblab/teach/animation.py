@@ -209,7 +209,6 @@ class BeamAnimation:
         self._dims = _dimensions(params)
         self._html = None
         self._build(run)
-        self._frames = _player.PaletteFrames(self.figure, dpi)
 
     def __len__(self):
         return self.time.size
@@ -260,9 +259,18 @@ class BeamAnimation:
         axt.legend(loc="best", fontsize=7)
         axt.set_title("x(t) with the frame's time", fontsize=9)
         self.figure, self.artists, self._axes = fig, art, (ax, axz, axt)
+        fig.set_dpi(self.dpi)
         self.draw_frame(0)
         fig.draw_without_rendering()   # lay out once (with frame 0's texts, all of fixed width)
         fig.set_layout_engine("none")  # and keep it: no layout pass per frame, no jitter
+        # what moves, in the order the axes draw it (by zorder): the rig's parts and the pivot
+        # drawn over the beam; the whole magnified view (its limits follow the spool); the
+        # cursor and the dot, and the legend that lies over them. The rest (axes, ticks,
+        # labels, x(t)) is drawn once (PaletteFrames blits)
+        rig = sorted((art[k] for k in ("beam", "pivot", "marker", "spool", "hub", "spokes",
+                                        "rim_mark")), key=lambda a: a.get_zorder())
+        self._frames = _player.PaletteFrames(fig, self.dpi, moving=[
+            *rig, axz, art["cursor"], art["dot"], axt.get_legend()])
         self.animation = FuncAnimation(fig, self.draw_frame, frames=len(self),
                                        interval=1000.0 / self.fps, repeat=True)
         # it is rendered on demand (to_html, save): no "deleted without rendering" warning
@@ -276,7 +284,8 @@ class BeamAnimation:
                              color="0.75", zorder=1))
         art = {"beam": Polygon(np.zeros((4, 2)), closed=True, color="#8c9bab", zorder=3)}
         ax.add_patch(art["beam"])
-        ax.add_patch(Circle((0.0, 0.0), 0.006, color="k", zorder=4))
+        art["pivot"] = Circle((0.0, 0.0), 0.006, color="k", zorder=4)
+        ax.add_patch(art["pivot"])
         art["marker"] = Polygon(np.zeros((3, 2)), closed=True, color="C3", zorder=8)
         art["spool"] = Circle((0.0, 0.0), d["flange_radius"], facecolor="#f2b134",
                               edgecolor="k", lw=0.8, alpha=0.85, zorder=5)
@@ -360,7 +369,8 @@ class BeamAnimation:
             :meth:`frame_png`'s.
         """
         if self._html is None:
-            self._html = _player.jshtml(self.animation, self.fps, self._frames, self.key())
+            self._html = _player.jshtml(self.draw_frame, len(self), self.fps, self._frames,
+                                        self.key())
         return self._html
 
     def _repr_html_(self):
