@@ -174,6 +174,18 @@ def test_report_gains_are_not_lqr_optimal(plant):
     assert np.max(np.abs(err)) > 0.1
 
 
+def test_return_difference_is_python_controls_frequency_response(plant):
+    """The batched solve gives what evaluating control.ss(A, B, K, 0) at jω gives."""
+    import control
+
+    K = design.place(plant, P2).K
+    w = np.logspace(-2, 4, 500)
+    ref = np.abs(1 + np.asarray(control.ss(plant.A, plant.B, K.reshape(1, -1), [[0.0]])(1j * w))
+                 .reshape(-1))
+    m, wm = design.return_difference(plant, K, omega=w)
+    assert m == pytest.approx(ref.min(), rel=1e-12) and wm == w[np.argmin(ref)]
+
+
 def test_integral_action(plant):
     d = design.place_integral(plant, P2 + [-4])
     cl = d.closed_loop()
