@@ -18,6 +18,7 @@ from bblab import simulate
 from bblab.rig import fidelity, fil
 from bblab.rig import protocol as P
 from bblab.rig.simlink import SimSerial
+from bblab.rig.stream import Stream
 
 # docs/report-claims.md: poles −6±6j, −20, −60 on the published model
 K_REPORT = np.array([13.9274, 3.2497, 0.6386, -0.0069])
@@ -165,6 +166,21 @@ def test_a_host_slowed_3x_gets_the_same_session_in_lockstep(port, monkeypatch, r
     assert np.array_equal(a.states, b.states) and np.array_equal(a.control, b.control)
 
 
+def _timeline(fr, host):
+    """The served loop's events and the host's reads and writes, by wall time, from 0.5 s of
+    board time before the first WDG frame (or the last 2 s kept) to its end."""
+    trace = list(fr.trace)
+    wdg = [b for _, b, ev, d in trace if ev == "frame" and "WDG" in d]
+    lo = (wdg[0] - 0.5) if wdg else (trace[-1][1] - 2.0 if trace else 0.0)
+    rows = [(w, f"board {b:9.4f}  {ev:<9} {d}") for w, b, ev, d in trace if b >= lo]
+    if not rows:
+        return "(no served events)"
+    w_lo, w_hi = rows[0][0], rows[-1][0]
+    rows += [(w, f"{'':15} {ev:<9} {d}") for w, ev, d in host if w_lo <= w <= w_hi]
+    rows.sort(key=lambda r: r[0])
+    return "\n" + "\n".join(f"wall {w - w_lo:+9.4f}  {t}" for w, t in rows)
+
+
 @pytest.mark.simavr
 @pytest.mark.toolchain
 def test_served_fil_keeps_lockstep_with_a_host_3x_slower_than_real_time(elf, monkeypatch):
@@ -174,15 +190,25 @@ def test_served_fil_keeps_lockstep_with_a_host_3x_slower_than_real_time(elf, mon
     K, nbar = fil.default_gains()
     bound = fidelity.agreement_bound(K)
     real_read = serial.Serial.read
+    real_send = Stream._send_lines
 
     def run(slow):
+        host = []                                         # (wall s, event, detail)
+
         def read(self, size=1):
             data = real_read(self, size)
-            if data and slow:
-                time.sleep(slow * len(data) / 5400.0)     # 5400 B/s of telemetry
+            if data:
+                host.append((time.monotonic(), "host-read", f"{len(data)} B"))
+                if slow:
+                    time.sleep(slow * len(data) / 5400.0)     # 5400 B/s of telemetry
             return data
 
+        def send(self, lines, callback=None):
+            host.append((time.monotonic(), "host-send", f"{lines} at board {self._board_us} µs"))
+            return real_send(self, lines, callback)
+
         monkeypatch.setattr(serial.Serial, "read", read)
+        monkeypatch.setattr(Stream, "_send_lines", send)
         with fil.FirmwareRig(elf, noise_x_m=0.0, noise_theta_rad=0.0, record=False) as fr:
             fr.start(speedup=1.0)
             t0, s0 = time.monotonic(), fr.time_s
@@ -190,10 +216,13 @@ def test_served_fil_keeps_lockstep_with_a_host_3x_slower_than_real_time(elf, mon
             rate = (fr.time_s - s0) / (time.monotonic() - t0)
             fr.stop()
             q = fr.harness.query()
-        assert q["hostq_lost"] == 0 and q["dropped"] == 0
         served = {k: getattr(fr, k) for k in ("host_waits", "host_wait_s", "watchdog_waits",
                                               "watchdog_expired", "lag_s")}
-        assert counts["dropped"] == 0 and not res.events, (counts, res.events, served, q)
+        ok = q["hostq_lost"] == 0 and q["dropped"] == 0 and counts["dropped"] == 0 and not res.events
+        if not ok:
+            print(f"served loop: {served}\nharness: {q}\nhost counts: {counts}\nevents: "
+                  f"{res.events}\ntimeline:{_timeline(fr, host)}")
+        assert ok, (counts, res.events, served, q)
         return res, rate
 
     fast, _ = run(0)

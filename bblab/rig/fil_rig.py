@@ -49,6 +49,7 @@ __all__ = [
 
 _ALIGN_US = 100       # a step ends this long before the next control step is due
 _ALIGN_SLACK_US = 80  # ... give or take this much, before the next step is shortened
+TRACE_LEN = 8000      # events kept in FirmwareRig.trace (about a minute of a served session)
 
 
 class HostDialogue:
@@ -251,6 +252,9 @@ class FirmwareRig:
         self.watchdog_waits = 0       # of those, waits for a host message the watchdog was due
         self.watchdog_expired = 0     # ... that ended unanswered after WATCHDOG_GRACE_S
         self.dialogue = HostDialogue(clear_on_ready=False)  # what the board owes, from the taps
+        # (wall s, board s, event, detail) of the served loop: host bytes landing, frames,
+        # holds and waits; what a failed lockstep test prints (trace_text)
+        self.trace = collections.deque(maxlen=TRACE_LEN)
         self.harness = Harness(self.elf, pins=sketch_pins() if pins is None else pins, pty=pty,
                                tap=True, sim_tag=sim_tag, link=link, step_symbol=step_symbol)
         self._period_cycles = PERIOD_US * self.harness.freq_hz // 1_000_000
@@ -393,6 +397,7 @@ class FirmwareRig:
                 self._draw_period()              # this period's trigger latched: the next one
             self._triggers = r.triggers
             if r.rx:
+                self._note("rx", r.rx)
                 self.disturb.host(r.rx)
                 self.dialogue.host(r.rx)
                 self._last_rx = r.cycle
@@ -431,11 +436,35 @@ class FirmwareRig:
                     self.bad_frames += 1
                     continue
                 self.frames.append((cycle, f))
+                self._note("frame", f"seq={f.seq} flags={Flag(f.flags)!s}")
                 self.frame_steps.append(line_step or cycle)
                 self._armed = bool(f.flags & int(Flag.ARMED))
                 self.disturb.frame(f.flags, self._board_s(line_step or cycle))
             else:
                 self.lines.append((cycle, line.rstrip(b"\r\n")))
+
+    def _note(self, event, detail=""):
+        self.trace.append((time.monotonic(), self._board_s(), event, detail))
+
+    def trace_text(self, board_from=None, board_to=None, wall_from=None):
+        """The served loop's recent events (:attr:`trace`) as text, one per line: wall time
+        (s, from the first event shown), board time (s), event, detail.
+
+        Parameters
+        ----------
+        board_from, board_to : float, optional
+            Board-time window (s) to show; default all that is kept.
+        wall_from : float, optional
+            ``time.monotonic()`` to count wall time from (default: the first event shown).
+        """
+        rows = [e for e in list(self.trace)
+                if (board_from is None or e[1] >= board_from)
+                and (board_to is None or e[1] <= board_to)]
+        if not rows:
+            return "(no events)"
+        w0 = rows[0][0] if wall_from is None else wall_from
+        return "\n".join(f"wall {w - w0:+9.4f}  board {b:9.4f}  {ev:<9} {d!s}"
+                         for w, b, ev, d in rows)
 
     def advance(self, seconds):
         """Run the loop for ``seconds`` of simulated time, as fast as possible (no pacing).
@@ -559,7 +588,7 @@ class FirmwareRig:
                 r = self.step()
                 hold = r.unread >= HOST_AHEAD_BYTES or (
                     lockstep and r.hosts and not (self.dialogue.owes or r.pending))
-                if hold and self._wait_for_host(lockstep):
+                if hold and self._wait_for_host(lockstep, r):
                     t0_sim, t0_wall = self.time_s, time.monotonic()   # board time stood still
                     continue
                 if lockstep and r.hosts and self._armed and not r.pending and self._wdg_due(r):
@@ -570,6 +599,8 @@ class FirmwareRig:
                     ahead = (self.time_s - t0_sim) / speedup - (time.monotonic() - t0_wall)
                     if ahead > 0.002:
                         time.sleep(ahead)
+                    elif ahead < -0.05:
+                        self._note("late", f"{-ahead:.3f} s behind the pace")
                     self.lag_s = max(self.lag_s, -ahead)
         except Exception as e:   # noqa: BLE001 - reported to the caller by stop()/error
             self.error = e
@@ -588,23 +619,29 @@ class FirmwareRig:
         self.host_waits += 1
         self.watchdog_waits += 1
         self._waited_rx = self._last_rx
+        self._note("wdg-wait", f"last host byte {self._board_s(self._last_rx):.4f} s")
+        why = "stopped"
         while not self._stop.is_set():
             if time.monotonic() - t0 >= WATCHDOG_GRACE_S:
                 self.watchdog_expired += 1
+                why = "expired"
                 break
             with self._lock:
                 link = self.harness.link()
             if link["pending"] or not link["hosts"] or link["resets"] != self._resets:
+                why = f"link {link}"
                 break
             time.sleep(0.0005)
         self.host_wait_s += time.monotonic() - t0
+        self._note("wdg-end", f"{why} after {time.monotonic() - t0:.3f} s")
 
-    def _wait_for_host(self, lockstep):
+    def _wait_for_host(self, lockstep, r):
         """Board time stands still until the host has read what was sent (down to a frame's
         worth) and, in lockstep, until the board owes it something or it wrote. Returns
         whether it waited."""
         t0 = time.monotonic()
         self.host_waits += 1
+        self._note("hold", f"unread={r.unread} pending={r.pending} owes={self.dialogue.owes}")
         while not self._stop.is_set():
             with self._lock:
                 link = self.harness.link()
@@ -616,6 +653,7 @@ class FirmwareRig:
                 break
             time.sleep(0.0005)
         self.host_wait_s += time.monotonic() - t0
+        self._note("held", f"{time.monotonic() - t0:.4f} s")
         return True
 
     def stop(self):
