@@ -28,7 +28,10 @@ __all__ = [
     "RATE_HZ",
     "READY_TIMEOUT_S",
     "WATCHDOG_GRACE_S",
+    "check_speedup",
 ]
+
+import math
 
 PROTOCOL_VERSION = 1
 """Protocol (major) version this module speaks: the ``proto=`` of ``READY``/``VER``."""
@@ -66,3 +69,23 @@ WATCHDOG_GRACE_S = 2.0
 """Served in lockstep, a board also waits, at most this long (wall s), for a host whose next
 message is due before the firmware's watchdog trips (``LIM WDG``): a slow host then does not
 trip it, one that has stopped talking does, after the wait."""
+
+
+def check_speedup(speedup):
+    """Refuse a served simulated rig's ``speedup`` (simulated s per wall s) unless finite and > 0.
+
+    Raises
+    ------
+    ValueError
+        Naming the value and the allowed range.
+
+    Examples
+    --------
+    >>> check_speedup(10.0)
+    >>> check_speedup(0)
+    Traceback (most recent call last):
+    ...
+    ValueError: speedup = 0 is out of range; allowed: finite and > 0
+    """
+    if not (speedup > 0 and math.isfinite(speedup)):
+        raise ValueError(f"speedup = {speedup!r} is out of range; allowed: finite and > 0")

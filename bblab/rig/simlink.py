@@ -40,8 +40,8 @@ import time
 
 import serial
 
-from .link import PERIOD_S, PERIOD_US
-from .simserver import SimServer, _check_speedup
+from .link import PERIOD_S, PERIOD_US, check_speedup
+from .simserver import SimServer
 
 __all__ = ["LOCKSTEP_MAX_PERIODS", "SimSerial", "SimServer"]
 
@@ -82,7 +82,7 @@ class SimSerial:
     """
 
     def __init__(self, rig, *, lockstep=True, speedup=1.0, timeout=0.1, close_board=False):
-        _check_speedup(speedup)
+        check_speedup(speedup)
         self.rig = rig
         self._close_board = bool(close_board)
         self.lockstep = bool(lockstep)

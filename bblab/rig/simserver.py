@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import math
 import os
 import select
 import socket
@@ -34,7 +33,7 @@ import struct
 import threading
 import time
 
-from .link import PERIOD_S, WATCHDOG_GRACE_S
+from .link import PERIOD_S, WATCHDOG_GRACE_S, check_speedup
 
 try:  # POSIX only: the pty server
     import fcntl
@@ -47,11 +46,6 @@ __all__ = ["SimServer"]
 _REOPEN = object()          # a host (re)opened the pty
 _TIOCPKT_FLUSHREAD = 0x01
 _POLL_S = 0.0005            # lockstep: how often a board held for its host looks again (wall s)
-
-
-def _check_speedup(speedup):
-    if not (speedup > 0 and math.isfinite(speedup)):
-        raise ValueError(f"speedup = {speedup!r} is out of range; allowed: finite and > 0")
 
 
 class SimServer:
@@ -105,7 +99,7 @@ class SimServer:
 
     def __init__(self, rig, *, speedup=1.0, pty=False, host="127.0.0.1", port=0, boot_s=0.2,
                  lockstep=None):
-        _check_speedup(speedup)
+        check_speedup(speedup)
         self.rig = rig
         self.speedup = float(speedup)
         self.use_pty = bool(pty)
