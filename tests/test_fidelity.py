@@ -269,3 +269,44 @@ def test_served_fil_waits_for_a_slow_heartbeat_but_not_for_a_silent_host(elf):
             frames = [P.Frame.decode(ln + b"\n") for ln in buf.split(b"\n")[:-1] if ln.startswith(b"T")]
         fr.stop()
     assert any(f.flags & int(P.Flag.WDG) for f in frames)
+
+
+def _read_for(s, seconds, until=None):
+    buf, t0 = b"", time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        buf += s.read(4096)
+        if until is not None and until in buf:
+            break
+    return buf
+
+
+@pytest.mark.simavr
+@pytest.mark.toolchain
+def test_served_fil_holds_for_bytes_its_host_has_not_read_that_no_queue_counts(elf):
+    """A pty's bytes reach the host's side from a kernel worker, late on a loaded machine: for
+    a while the host cannot read them and FIONREAD does not count them. A host that throws its
+    input away unread (tcflush) leaves the same; the board holds after HOST_AHEAD_BYTES all the
+    same (bytes sent since the host's last read), still answers a command, and runs on once the
+    host reads. Counting only the queues, board time ran on at the pace (about 1 s here)."""
+    from bblab.rig.link import FRAME_LEN, HOST_AHEAD_BYTES
+
+    with fil.FirmwareRig(elf, record=False) as fr:
+        fr.start(speedup=1.0)
+        with serial.Serial(fr.port, P.BAUDRATE, timeout=0.05) as s:
+            assert b"READY" in _read_for(s, 10.0, until=b"\n")
+            s.write(b"TEL 1\n")
+            assert b"OK\n" in _read_for(s, 10.0, until=b"OK\n")
+            t0, w0 = fr.time_s, time.monotonic()
+            while time.monotonic() - w0 < 1.0:              # a host that never reads
+                s.reset_input_buffer()
+                time.sleep(0.02)
+            held = fr.time_s - t0
+            ahead = (HOST_AHEAD_BYTES // FRAME_LEN + 2) * P.PERIOD_S
+            assert held <= ahead, f"board time ran {held:.3f} s while its host read nothing"
+            s.reset_input_buffer()
+            s.write(b"VER\n")                               # a command still gets its reply
+            assert b"VER " in _read_for(s, 10.0, until=b"VER ")
+            t1 = fr.time_s
+            frames = _read_for(s, 0.5).count(b"\nT")        # reading, it runs on
+        fr.stop()
+    assert fr.time_s - t1 >= 0.2 and frames >= 20

@@ -86,7 +86,8 @@ class HarnessStep:
     rise : int
         Cycle at which the last control step began (the timing probe's rising edge; 0: none).
     unread : int
-        Bytes sent to the pty that its host has not read yet (0 without a pty).
+        Bytes sent to the pty that its host has not read yet (0 without a pty): in a queue
+        ``FIONREAD`` sees, or sent since the host's last read (firmware/fil/README.md).
     pending : int
         Host bytes (pty or ``W``) waiting for the simulated wire.
     resets : int

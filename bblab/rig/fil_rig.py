@@ -647,7 +647,9 @@ class FirmwareRig:
                 link = self.harness.link()
             if (link["hosts"] > 0) != (self._hosts > 0) or link["resets"] != self._resets:
                 break                            # a host came or went, or a reset: step on
-            behind = link["unread"] >= HOST_AHEAD_BYTES // 4
+            # behind, unless it wrote: a host that threw its input away (tcflush) and asks
+            # for a reply gets it
+            behind = link["unread"] >= HOST_AHEAD_BYTES // 4 and not link["pending"]
             idle = lockstep and link["hosts"] and not (self.dialogue.owes or link["pending"])
             if not (behind or idle):
                 break

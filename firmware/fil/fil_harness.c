@@ -61,6 +61,7 @@
 #include <sys/ioctl.h>
 #include <sys/stat.h>
 #include <termios.h>
+#include <time.h>
 #include <unistd.h>
 
 #include "avr_adc.h"
@@ -443,8 +444,33 @@ static uint32_t hostq_head, hostq_count;
 static uint64_t hostq_lost;
 
 /* What the host has not read yet: the backlog, uart_pty's FIFO and the pty's kernel buffer
- * (the slave's input queue, counted on our own handle of it). */
+ * (the slave's input queue, counted on our own handle of it). The kernel hands bytes written
+ * to the master on to the slave's queue later, from a worker thread: on a loaded machine they
+ * can be in neither for a second or more, invisible to FIONREAD and to the host alike. So the
+ * bytes sent since the host last read (an IN_ACCESS event on the pty's node: a read() that
+ * returned bytes) count too: the host has not read those either, wherever they are. Bytes
+ * the host threw away unread (tcflush, pyserial's reset_input_buffer) would count for ever:
+ * after UNSEEN_S of wall time without a read, those not in FIONREAD are taken as gone. */
+#define UNSEEN_S 5.0
 static int slave_fd = -1;        /* our own handle on the slave, to flush what it holds */
+static int read_watch;           /* IN_ACCESS is watched: since_read counts */
+static uint32_t since_read;      /* bytes sent to the host since its last read */
+static double since_mark;        /* wall time (s) since_read last started from 0 */
+static int hosts;                /* hosts that have the pty open */
+
+static double wall_s(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static void host_read_seen(void)
+{
+	since_read = 0;
+	since_mark = wall_s();
+}
+
 static uint32_t host_unread(void)
 {
 	if (cfg.no_pty)
@@ -453,6 +479,12 @@ static uint32_t host_unread(void)
 	int k = 0;
 	if (slave_fd >= 0 && ioctl(slave_fd, FIONREAD, &k) == 0 && k > 0)
 		n += (uint32_t)k;
+	if (read_watch && since_read > n) {
+		if (wall_s() - since_mark > UNSEEN_S)
+			host_read_seen();
+		else
+			n = since_read;
+	}
 	return n;
 }
 
@@ -497,6 +529,7 @@ static void host_put(uint8_t b)
 		hostq[(hostq_head + hostq_count++) % HOSTQ_SIZE] = b;
 	else
 		hostq_lost++;
+	since_read++;
 	host_drain();
 }
 
@@ -526,6 +559,8 @@ static void uart_out_hook(struct avr_irq_t *irq, uint32_t value, void *param)
 	(void)irq;
 	(void)param;
 	tx_bytes++;
+	if (!cfg.sim_tag && hosts > 0)
+		since_read++;            /* wired straight to uart_pty: counted here */
 	if (cfg.sim_tag)
 		host_tagged((uint8_t)value);
 	else if (cfg.tap && tap_len < TAP_MAX)
@@ -692,12 +727,12 @@ static void internal_reset(avr_cycle_count_t before)
  * a USB serial port with nobody listening drops it), so a host never reads a stale READY;
  * when the first host opens it, the AVR is reset, as the Uno's DTR auto-reset does. */
 static int open_watch = -1;
-static int hosts;                /* hosts that have the pty open */
 static avr_irq_t *uart_out_irq;
 
 static void host_attach(int attach)
 {
 	hostq_count = 0;         /* a host that (re)opens the port gets no stale bytes */
+	host_read_seen();
 	if (attach) {
 		tcflush(slave_fd, TCIFLUSH);
 		if (cfg.sim_tag)
@@ -722,6 +757,8 @@ static void check_host_open(void)
 	while ((n = read(open_watch, buf, sizeof(buf))) > 0) {
 		for (char *p = buf; p < buf + n;) {
 			struct inotify_event *ev = (struct inotify_event *)p;
+			if (ev->mask & IN_ACCESS)
+				host_read_seen();   /* a host read: what it left is in FIONREAD */
 			if (ev->mask & IN_OPEN) {
 				if (hosts++ == 0)
 					host_attach(1);
@@ -818,12 +855,15 @@ static void setup(void)
 		slave_fd = open(name, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
 		open_watch = inotify_init1(IN_NONBLOCK | IN_CLOEXEC);
 		if (slave_fd < 0 || open_watch < 0 ||
-		    inotify_add_watch(open_watch, name, IN_OPEN | IN_CLOSE_WRITE | IN_CLOSE_NOWRITE) < 0) {
+		    inotify_add_watch(open_watch, name, IN_OPEN | IN_CLOSE_WRITE | IN_CLOSE_NOWRITE |
+		                      IN_ACCESS) < 0) {
 			fprintf(stderr, "fil_harness: cannot watch %s (%s); the AVR is not reset when a "
 			        "host opens it\n", name, strerror(errno));
 			if (open_watch >= 0)
 				close(open_watch);
 			open_watch = -1;
+		} else {
+			read_watch = 1;
 		}
 		uart_out_irq = uart_out;
 		if (open_watch < 0) {   /* without inotify: always attached, as uart_pty does */
