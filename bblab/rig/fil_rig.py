@@ -253,7 +253,7 @@ class FirmwareRig:
         self.watchdog_expired = 0     # ... that ended unanswered after WATCHDOG_GRACE_S
         self.dialogue = HostDialogue(clear_on_ready=False)  # what the board owes, from the taps
         # (wall s, board s, event, detail) of the served loop: host bytes landing, frames,
-        # holds and waits; what a failed lockstep test prints (trace_text)
+        # holds and waits; what a failed lockstep test prints
         self.trace = collections.deque(maxlen=TRACE_LEN)
         self.harness = Harness(self.elf, pins=sketch_pins() if pins is None else pins, pty=pty,
                                tap=True, sim_tag=sim_tag, link=link, step_symbol=step_symbol)
@@ -445,26 +445,6 @@ class FirmwareRig:
 
     def _note(self, event, detail=""):
         self.trace.append((time.monotonic(), self._board_s(), event, detail))
-
-    def trace_text(self, board_from=None, board_to=None, wall_from=None):
-        """The served loop's recent events (:attr:`trace`) as text, one per line: wall time
-        (s, from the first event shown), board time (s), event, detail.
-
-        Parameters
-        ----------
-        board_from, board_to : float, optional
-            Board-time window (s) to show; default all that is kept.
-        wall_from : float, optional
-            ``time.monotonic()`` to count wall time from (default: the first event shown).
-        """
-        rows = [e for e in list(self.trace)
-                if (board_from is None or e[1] >= board_from)
-                and (board_to is None or e[1] <= board_to)]
-        if not rows:
-            return "(no events)"
-        w0 = rows[0][0] if wall_from is None else wall_from
-        return "\n".join(f"wall {w - w0:+9.4f}  board {b:9.4f}  {ev:<9} {d!s}"
-                         for w, b, ev, d in rows)
 
     def advance(self, seconds):
         """Run the loop for ``seconds`` of simulated time, as fast as possible (no pacing).
